@@ -1,13 +1,41 @@
 //! `make bench`: training-step throughput of the smoke config (or `PDCAST_BENCH_CONFIG`, with
-//! `PDCAST_BENCH_SET="k=v,k=v"` overrides) on the device the config names, split into data,
-//! forward, loss and backward time, so that the loader figure (benches/data_loader.rs) can be
-//! compared with the step; and the parameter count per module. Not a test: prints numbers.
+//! `PDCAST_BENCH_SET="k=v,k=v"` overrides) on the device the config names: one real training
+//! step (forward, PoseNet + losses, backward, optimiser step) split into its phases, the data
+//! wait, the time of every model part and loss built alone (benches/parts.rs), the fp32 matmul
+//! peak of the same process, and the parameter count per module. `PDCAST_BENCH_PEER=1` also
+//! times the PyTorch eager peer (tools/reference/pdcast.py) on the same batch and threads.
+//! Not a test: prints numbers.
+#[path = "parts.rs"]
+mod parts;
+
 use pdcast::config::Config;
 use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
 use pdcast::model::registry::build_task;
-use pdcast::train::Task;
-use std::time::Instant;
+use pdcast::train::optim::Optimizer;
+use tch::{Device, Kind, Tensor};
+
+fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
+    std::env::var(key)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+/// Best fp32 GFLOP/s of an n×n matmul on `device` (the machine's practical peak for this process).
+fn matmul_peak(device: Device) -> f64 {
+    let n = 1024;
+    let a = Tensor::randn([n, n], (Kind::Float, device));
+    let b = Tensor::randn([n, n], (Kind::Float, device));
+    let mut best = f64::INFINITY;
+    for _ in 0..6 {
+        let t0 = std::time::Instant::now();
+        let c = a.matmul(&b);
+        let _ = c.double_value(&[0, 0]); // synchronises a CUDA device
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    2.0 * (n as f64).powi(3) / best / 1e9
+}
 
 fn main() -> anyhow::Result<()> {
     let path = std::env::var("PDCAST_BENCH_CONFIG").unwrap_or_else(|_| "configs/smoke.yaml".into());
@@ -19,44 +47,50 @@ fn main() -> anyhow::Result<()> {
                 .collect()
         })
         .unwrap_or_default();
-    let steps: usize = std::env::var("PDCAST_BENCH_STEPS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(5);
+    let steps: usize = env_or("PDCAST_BENCH_STEPS", 5);
+    let part_reps: usize = env_or("PDCAST_BENCH_PART_REPS", 2);
     let cfg = Config::load(std::path::Path::new(&path), &sets)?;
     if cfg.threads > 0 {
         tch::set_num_threads(cfg.threads);
     }
     let task = build_task(&cfg)?;
+    let mut opt = Optimizer::new(&task.vs, &cfg.optim)?;
     let ds = build_shared(&cfg.data, Role::Train)?;
     let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
     let mut it = loader.epoch(LoaderState::default());
-    let (mut t_data, mut t_fwd, mut t_loss, mut t_bwd) = (0.0, 0.0, 0.0, 0.0);
+    let mut t = [0.0f64; 5]; // data, forward, pose+losses, backward, optimiser
     let mut n = 0;
+    let mut last = None;
     for i in 0..=steps {
-        let t0 = Instant::now();
+        let t0 = parts::now();
         let samples = it
             .next()
             .ok_or_else(|| anyhow::anyhow!("dataset too small"))??;
         let bsz = samples.len();
         let batch = pdcast::data::batch::collate(&samples, task.vs.device())?;
-        let t1 = Instant::now();
-        let out = task.model.forward_t(&batch.images, &batch.horizons(), true);
-        drop(out);
-        let t2 = Instant::now();
-        let (losses, _) = task.losses(&batch, true)?;
-        let t3 = Instant::now();
+        let t1 = parts::now();
+        let out = task.forward(&batch, true)?;
+        let t2 = parts::now();
+        let losses = task.losses_of(&batch, &out, true)?;
+        let _ = losses.total.double_value(&[]);
+        let t3 = parts::now();
+        opt.zero_grad()?;
         losses.total.backward();
-        let t4 = Instant::now();
+        let t4 = parts::now();
+        opt.step(cfg.optim.lr);
+        let t5 = parts::now();
+        drop(out);
         if i > 0 {
             // the first step warms up allocators and caches
-            t_data += (t1 - t0).as_secs_f64();
-            t_fwd += (t2 - t1).as_secs_f64();
-            t_loss += (t3 - t2).as_secs_f64() - (t2 - t1).as_secs_f64();
-            t_bwd += (t4 - t3).as_secs_f64();
+            for (acc, d) in t
+                .iter_mut()
+                .zip([t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4])
+            {
+                *acc += d;
+            }
             n += bsz;
         }
-        let _ = task.var_store();
+        last = Some(batch);
     }
     let mut per_module: std::collections::BTreeMap<String, i64> = Default::default();
     for (name, t) in task.vs.variables() {
@@ -71,6 +105,7 @@ fn main() -> anyhow::Result<()> {
         println!("  {m:<16} {n:>12}");
     }
     let s = steps as f64;
+    let step = (t[1] + t[2] + t[3] + t[4]) / s;
     println!(
         "config {path}: device {:?}, threads {}, batch {}",
         task.vs.device(),
@@ -78,15 +113,33 @@ fn main() -> anyhow::Result<()> {
         cfg.data.batch_size
     );
     println!(
-        "per step: data {:.3}s  forward {:.3}s  pose+losses {:.3}s  backward {:.3}s",
-        t_data / s,
-        t_fwd / s,
-        t_loss / s,
-        t_bwd / s
+        "per step: data {:.3}s  forward {:.3}s  pose+losses {:.3}s  backward {:.3}s  optimiser {:.3}s  (step {:.3}s)",
+        t[0] / s,
+        t[1] / s,
+        t[2] / s,
+        t[3] / s,
+        t[4] / s,
+        step
     );
     println!(
-        "training throughput: {:.2} samples/s (forward+losses+backward)",
-        n as f64 / (t_fwd + t_loss + t_bwd)
+        "training throughput: {:.2} samples/s (forward+losses+backward+optimiser)",
+        n as f64 / (t[1] + t[2] + t[3] + t[4])
     );
+    let batch = last.ok_or_else(|| anyhow::anyhow!("no batch"))?;
+    let parts = parts::profile_parts(&cfg, &task, &batch, part_reps);
+    let sum: f64 = parts.iter().map(|p| p.forward + p.backward).sum();
+    println!("parts, each built alone (forward / backward seconds per step, share of their sum):");
+    for p in &parts {
+        println!(
+            "  {:<42} {:>8.4} {:>8.4}  {:>5.1} %",
+            p.name,
+            p.forward,
+            p.backward,
+            100.0 * (p.forward + p.backward) / sum
+        );
+    }
+    println!("  {:<42} {:>17.4}  (the step: {:.4})", "sum", sum, step);
+    let peak = matmul_peak(task.vs.device());
+    println!("fp32 matmul peak (1024², best of 6): {peak:.1} GFLOP/s");
     Ok(())
 }

@@ -11,7 +11,8 @@ pub mod supervised_depth;
 
 pub use panoptic::{bootstrapped_cross_entropy, center_loss, offset_loss, HardPixelMining};
 pub use photometric::{
-    multiscale_photometric_loss, PhotometricConfig, PhotometricInputs, PhotometricLosses,
+    multiscale_photometric_loss, multiscale_photometric_loss_grouped, PhotometricConfig,
+    PhotometricInputs, PhotometricLosses,
 };
 pub use smoothness::edge_aware_smoothness;
 pub use supervised_depth::{supervised_depth_loss, SupervisedDepthKind};

@@ -14,7 +14,7 @@ use anyhow::{ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
-use super::smoothness::edge_aware_smoothness;
+use super::smoothness::smoothness_grouped;
 use crate::model::depth_decoder::disp_to_depth;
 
 /// SSIM constants C1 = 0.01², C2 = 0.03² (Monodepth2 `SSIM`).
@@ -51,16 +51,47 @@ impl Default for PhotometricConfig {
 /// # Shapes
 /// `x`, `y`: `[B, C, H, W]` → `[B, C, H, W]`
 pub fn ssim(x: &Tensor, y: &Tensor) -> Tensor {
-    let pool = |t: &Tensor| t.avg_pool2d([3, 3], [1, 1], [0, 0], false, true, None);
+    ssim_against(x, &SsimTarget::new(y))
+}
+
+/// The statistics of SSIM's second image that do not depend on the first: its reflection-padded
+/// copy, local mean and local variance. The photometric loss compares the same target with the
+/// identity sources and with the warped sources of every scale, so it computes them once.
+#[derive(Debug)]
+pub struct SsimTarget {
+    /// the image itself `[B, C, H, W]`
+    image: Tensor,
+    padded: Tensor,
+    mu: Tensor,
+    sigma: Tensor,
+}
+
+fn pool3(t: &Tensor) -> Tensor {
+    t.avg_pool2d([3, 3], [1, 1], [0, 0], false, true, None)
+}
+
+impl SsimTarget {
+    pub fn new(y: &Tensor) -> Self {
+        let padded = y.reflection_pad2d([1, 1, 1, 1]);
+        let mu = pool3(&padded);
+        let sigma = pool3(&(&padded * &padded)) - &mu * &mu;
+        Self {
+            image: y.shallow_clone(),
+            padded,
+            mu,
+            sigma,
+        }
+    }
+}
+
+/// [`ssim`] of `x` against a prepared second image.
+pub fn ssim_against(x: &Tensor, y: &SsimTarget) -> Tensor {
     let x = x.reflection_pad2d([1, 1, 1, 1]);
-    let y = y.reflection_pad2d([1, 1, 1, 1]);
-    let mu_x = pool(&x);
-    let mu_y = pool(&y);
-    let sigma_x = pool(&(&x * &x)) - &mu_x * &mu_x;
-    let sigma_y = pool(&(&y * &y)) - &mu_y * &mu_y;
-    let sigma_xy = pool(&(&x * &y)) - &mu_x * &mu_y;
-    let n = (&mu_x * &mu_y * 2.0 + C1) * (sigma_xy * 2.0 + C2);
-    let d = (&mu_x * &mu_x + &mu_y * &mu_y + C1) * (sigma_x + sigma_y + C2);
+    let mu_x = pool3(&x);
+    let sigma_x = pool3(&(&x * &x)) - &mu_x * &mu_x;
+    let sigma_xy = pool3(&(&x * &y.padded)) - &mu_x * &y.mu;
+    let n = (&mu_x * &y.mu * 2.0 + C1) * (sigma_xy * 2.0 + C2);
+    let d = (&mu_x * &mu_x + &y.mu * &y.mu + C1) * (sigma_x + &y.sigma + C2);
     ((-(n / d) + 1.0) / 2.0).clamp(0.0, 1.0)
 }
 
@@ -70,8 +101,13 @@ pub fn ssim(x: &Tensor, y: &Tensor) -> Tensor {
 /// # Shapes
 /// `pred`, `target`: `[B, 3, H, W]` → `[B, 1, H, W]`
 pub fn reprojection_loss(pred: &Tensor, target: &Tensor, ssim_weight: f64) -> Tensor {
-    let l1 = (target - pred).abs().mean_dim(1, true, None);
-    let s = ssim(pred, target).mean_dim(1, true, None);
+    reprojection_against(pred, &SsimTarget::new(target), ssim_weight)
+}
+
+/// [`reprojection_loss`] against a prepared target.
+pub fn reprojection_against(pred: &Tensor, target: &SsimTarget, ssim_weight: f64) -> Tensor {
+    let l1 = (&target.image - pred).abs().mean_dim(1, true, None);
+    let s = ssim_against(pred, target).mean_dim(1, true, None);
     s * ssim_weight + l1 * (1.0 - ssim_weight)
 }
 
@@ -176,6 +212,13 @@ pub fn automask_noise(shape: &[i64], device: Device) -> Tensor {
 /// # Shapes
 /// `reprojection`: `[B, S, H, W]`, `identity` (noise already added): `[B, S, H, W]` → `(0-d, [B, H, W])`
 pub fn min_reprojection_loss(reprojection: &Tensor, identity: Option<&Tensor>) -> (Tensor, Tensor) {
+    let (to_optimise, selection) = min_reprojection_map(reprojection, identity);
+    (to_optimise.mean(None), selection)
+}
+
+/// The per-pixel minimum `[B, H, W]` of [`min_reprojection_loss`], before the mean, and the
+/// identity selection.
+pub fn min_reprojection_map(reprojection: &Tensor, identity: Option<&Tensor>) -> (Tensor, Tensor) {
     let s = reprojection.size()[1];
     let combined = match identity {
         Some(id) => Tensor::cat(&[id, reprojection], 1),
@@ -187,7 +230,7 @@ pub fn min_reprojection_loss(reprojection: &Tensor, identity: Option<&Tensor>) -
     } else {
         idx.ge(0)
     };
-    (to_optimise.mean(None), selection)
+    (to_optimise, selection)
 }
 
 /// Inputs of the multi-scale photometric loss for one target frame.
@@ -287,8 +330,30 @@ pub fn multiscale_photometric_loss(
     cfg: &PhotometricConfig,
     noise: Option<&[Tensor]>,
 ) -> Result<PhotometricLosses> {
+    let mut out = multiscale_photometric_loss_grouped(inp, cfg, noise, 1)?;
+    out.photo = out.photo.squeeze_dim(0);
+    out.smooth = out.smooth.squeeze_dim(0);
+    Ok(out)
+}
+
+/// [`multiscale_photometric_loss`] of `groups` independent problems stacked on the batch
+/// dimension (group-major: rows `g·B'..(g+1)·B'` are group g, e.g. the horizons of a batch):
+/// one warp, one SSIM and one minimum for all of them, and `photo` / `smooth` of shape
+/// `[groups]`, each entry equal to the ungrouped loss of that group's rows. The sources of all
+/// S source slots are warped in one `grid_sample` call.
+pub fn multiscale_photometric_loss_grouped(
+    inp: &PhotometricInputs,
+    cfg: &PhotometricConfig,
+    noise: Option<&[Tensor]>,
+    groups: i64,
+) -> Result<PhotometricLosses> {
     let (b, h, w) = check_inputs(inp)?;
+    ensure!(
+        groups > 0 && b % groups == 0,
+        "photometric loss: batch {b} is not {groups} equal groups"
+    );
     let ns = inp.disps.len();
+    let s_count = inp.sources.len() as i64;
     if let Some(n) = noise {
         ensure!(
             n.len() == ns,
@@ -299,44 +364,43 @@ pub fn multiscale_photometric_loss(
     let device = inp.target.device();
     let backproject = BackprojectDepth::new(h, w, device);
     let project = Project3D::new(h, w);
-    let pe = |pred: &Tensor| reprojection_loss(pred, inp.target, cfg.ssim_weight);
+    // the S source slots side by side on the batch dimension: [S·B, ...], slot-major
+    let sources = Tensor::cat(inp.sources, 0);
+    let poses = Tensor::cat(inp.poses, 0);
+    let k_rep = inp.k.repeat([s_count, 1, 1]);
+    let target_rep = SsimTarget::new(&inp.target.repeat([s_count, 1, 1, 1]));
+    // [S·B, 1, H, W] -> [B, S, H, W]
+    let per_slot = |pe: Tensor| pe.view([s_count, b, h, w]).transpose(0, 1);
     // identity losses do not depend on the scale (sources and target are full resolution)
     let identity = cfg
         .automask
-        .then(|| Tensor::cat(&inp.sources.iter().map(pe).collect::<Vec<_>>(), 1));
+        .then(|| per_slot(reprojection_against(&sources, &target_rep, cfg.ssim_weight)));
+    let group_mean = |x: &Tensor| x.reshape([groups, -1]).mean_dim(1, false, None);
     let (mut photo, mut smooth, mut selection) = (Vec::new(), Vec::new(), Vec::new());
     for (s, disp) in inp.disps.iter().enumerate() {
         // [B, 1, h_s, w_s] -> [B, 1, H, W]
         let disp_full = disp.upsample_bilinear2d([h, w], false, None, None);
         let (_, depth) = disp_to_depth(&disp_full, inp.min_depth, inp.max_depth);
-        let cam = backproject.forward(&depth, inp.inv_k);
-        let reproj: Vec<Tensor> = inp
-            .sources
-            .iter()
-            .zip(inp.poses)
-            .map(|(src, t)| {
-                pe(&warp(
-                    src,
-                    &project.forward(&cam, inp.k, t),
-                    cfg.align_corners,
-                ))
-            })
-            .collect();
-        let reproj = Tensor::cat(&reproj, 1); // [B, S, H, W]
+        let cam = backproject
+            .forward(&depth, inp.inv_k)
+            .repeat([s_count, 1, 1]);
+        let grid = project.forward(&cam, &k_rep, &poses);
+        let warped = warp(&sources, &grid, cfg.align_corners);
+        let reproj = per_slot(reprojection_against(&warped, &target_rep, cfg.ssim_weight));
         let id = identity.as_ref().map(|id| match noise {
             Some(n) => id + &n[s],
-            None => id + automask_noise(&[b, inp.sources.len() as i64, h, w], device),
+            None => id + automask_noise(&[b, s_count, h, w], device),
         });
-        let (l, sel) = min_reprojection_loss(&reproj, id.as_ref());
-        photo.push(l);
+        let (per_pixel, sel) = min_reprojection_map(&reproj, id.as_ref());
+        photo.push(group_mean(&per_pixel));
         selection.push(sel);
-        let sm = edge_aware_smoothness(disp, &inp.target_scaled[s])
+        let sm = smoothness_grouped(disp, &inp.target_scaled[s], groups)
             .with_context(|| format!("photometric loss: smoothness at scale {s}"))?;
         smooth.push(sm / 2f64.powi(s as i32));
     }
     Ok(PhotometricLosses {
-        photo: Tensor::stack(&photo, 0).mean(None),
-        smooth: Tensor::stack(&smooth, 0).mean(None),
+        photo: Tensor::stack(&photo, 0).mean_dim(0, false, None),
+        smooth: Tensor::stack(&smooth, 0).mean_dim(0, false, None),
         identity_selection: selection,
     })
 }

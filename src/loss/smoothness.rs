@@ -13,6 +13,11 @@ use tch::Tensor;
 /// # Shapes
 /// `disp`: `[B, 1, H, W]` (native scale), `img`: `[B, 3, H, W]` at the same scale → 0-d.
 pub fn edge_aware_smoothness(disp: &Tensor, img: &Tensor) -> Result<Tensor> {
+    Ok(smoothness_grouped(disp, img, 1)?.squeeze_dim(0))
+}
+
+/// [`edge_aware_smoothness`] of `groups` equal, group-major slices of the batch: `[groups]`.
+pub fn smoothness_grouped(disp: &Tensor, img: &Tensor, groups: i64) -> Result<Tensor> {
     let (b, _, h, w) = disp.size4()?;
     let (bi, _, hi, wi) = img.size4()?;
     ensure!(
@@ -31,7 +36,12 @@ pub fn edge_aware_smoothness(disp: &Tensor, img: &Tensor) -> Result<Tensor> {
     let iy = (img.narrow(2, 0, h - 1) - img.narrow(2, 1, h - 1))
         .abs()
         .mean_dim(1, true, None);
-    Ok((dx * (-ix).exp()).mean(None) + (dy * (-iy).exp()).mean(None))
+    ensure!(
+        b % groups == 0,
+        "smoothness: batch {b} is not {groups} equal groups"
+    );
+    let group_mean = |x: Tensor| x.reshape([groups, -1]).mean_dim(1, false, None);
+    Ok(group_mean(dx * (-ix).exp()) + group_mean(dy * (-iy).exp()))
 }
 
 #[cfg(test)]

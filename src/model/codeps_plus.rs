@@ -14,7 +14,7 @@ use crate::model::config::ModelConfig;
 use crate::model::resnet::{ResNet, ResNetDepth};
 use crate::model::st_conv::{StConvConfig, StConvForecast};
 use crate::model::task::{normalize_imagenet, Forecaster, HorizonOutputs};
-use crate::model::task_decoders::TaskDecoders;
+use crate::model::task_decoders::{Stacked, TaskDecoders};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::nn;
@@ -86,10 +86,7 @@ impl Forecaster for CodepsPlus {
                 f.reshape([b, k, s[1], s[2], s[3]]) // [B, k, C_s, H_s, W_s]
             })
             .collect();
-        let future = self.forecast.forward_t(&per_scale, horizons, train);
-        future
-            .into_iter()
-            .map(|(d, feats)| (d, self.decoders.forward_t(&feats, train)))
-            .collect()
+        let future = Stacked::from_map(self.forecast.forward_t(&per_scale, horizons, train));
+        self.decoders.forward_stacked(&future, train)
     }
 }

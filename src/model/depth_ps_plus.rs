@@ -20,6 +20,7 @@ use crate::model::depth_decoder::DepthDecoder;
 use crate::model::panoptic_decoder::PanopticDecoder;
 use crate::model::swin_forecaster::SwinForecaster;
 use crate::model::task::{Forecaster, HorizonOutputs};
+use crate::model::task_decoders::split_outputs;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::nn;
@@ -118,36 +119,22 @@ impl Forecaster for DepthPsPlus {
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let disps = self.branch(self.train == TrainBranches::Panoptic, train, |tr| {
-            let feats = self.depth.forward_t(frames, horizons, tr);
-            feats
-                .into_iter()
-                .map(|(d, f)| (d, self.depth_head.forward_t(&f, tr)))
-                .collect::<BTreeMap<_, _>>()
+        // each branch decodes all horizons in one call (Stacked, horizon-major)
+        let (stacked_h, disps) = self.branch(self.train == TrainBranches::Panoptic, train, |tr| {
+            let x = self.depth.forward_stacked(frames, horizons, tr);
+            (x.horizons, self.depth_head.forward_t(&x.maps, tr).disp)
         });
-        let mut pans = self.branch(self.train == TrainBranches::Depth, train, |tr| {
-            let feats = self.panoptic.forward_t(frames, horizons, tr);
-            feats
-                .into_iter()
-                .map(|(d, f)| (d, self.panoptic_head.forward_t(&f, tr)))
-                .collect::<BTreeMap<_, _>>()
+        let pan = self.branch(self.train == TrainBranches::Depth, train, |tr| {
+            let x = self.panoptic.forward_stacked(frames, horizons, tr);
+            self.panoptic_head.forward_t(&x.maps, tr)
         });
-        disps
-            .into_iter()
-            .filter_map(|(d, depth)| {
-                // both maps hold exactly the requested horizons
-                let pan = pans.remove(&d)?;
-                Some((
-                    d,
-                    HorizonOutputs {
-                        disp: depth.disp.into(),
-                        semantic: pan.semantic,
-                        center: pan.center,
-                        offset: pan.offset,
-                    },
-                ))
-            })
-            .collect()
+        let stacked = HorizonOutputs {
+            disp: disps.into(),
+            semantic: pan.semantic,
+            center: pan.center,
+            offset: pan.offset,
+        };
+        split_outputs(stacked, &stacked_h)
     }
 }
 

@@ -11,7 +11,7 @@
 use crate::model::config::ModelConfig;
 use crate::model::swin_forecaster::SwinForecaster;
 use crate::model::task::{Forecaster, FrameInput, HorizonOutputs};
-use crate::model::task_decoders::TaskDecoders;
+use crate::model::task_decoders::{split_outputs, TaskDecoders};
 use std::collections::BTreeMap;
 use tch::nn;
 use tch::Tensor;
@@ -53,12 +53,9 @@ impl Forecaster for Oracle {
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let feats = self.trunk.per_frame_t(frames, train);
-        horizons
-            .iter()
-            .zip(&feats)
-            .map(|(&d, f)| (d, self.decoders.forward_t(f, train)))
-            .collect()
+        let maps = self.trunk.per_frame_stacked(frames, train);
+        let out = self.decoders.forward_t(&maps, train);
+        split_outputs(out, horizons)
     }
 }
 

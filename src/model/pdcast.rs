@@ -49,10 +49,7 @@ impl Forecaster for Pdcast {
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let future = self.trunk.forward_t(frames, horizons, train);
-        future
-            .into_iter()
-            .map(|(d, feats)| (d, self.decoders.forward_t(&feats, train)))
-            .collect()
+        let future = self.trunk.forward_stacked(frames, horizons, train);
+        self.decoders.forward_stacked(&future, train)
     }
 }

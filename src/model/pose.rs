@@ -127,6 +127,14 @@ impl PoseNet {
         transformation_from_parameters(&aa, &t, source_is_past)
     }
 
+    /// The first predicted 6-vector of each pair: axisangle and translation `[N, 1, 3]`, for
+    /// `pairs` `[N, 6, H, W]`, each `[earlier, later]` (one call for many pairs; see
+    /// [`Self::predict_pose`] for how a pair's transform is oriented).
+    pub fn pair_parameters(&self, pairs: &Tensor, train: bool) -> (Tensor, Tensor) {
+        let out = self.forward_t(pairs, train);
+        (out.axisangle.select(1, 0), out.translation.select(1, 0))
+    }
+
     pub fn encoder(&self) -> &ResNet {
         &self.encoder
     }

@@ -14,8 +14,8 @@ use crate::model::config::ModelConfig;
 use crate::model::forecast::ForecastModule;
 use crate::model::swin::SwinTransformer;
 use crate::model::task::normalize_imagenet;
+use crate::model::task_decoders::Stacked;
 use crate::model::temporal::TemporalModule;
-use std::collections::BTreeMap;
 use tch::nn;
 use tch::Tensor;
 
@@ -99,17 +99,13 @@ impl SwinForecaster {
             .collect()
     }
 
-    /// Forecast: the five adapted maps of every Δ in `horizons` (Δ = 0 is F_t).
+    /// Forecast: the five adapted maps of every Δ in `horizons` (Δ = 0 is F_t), stacked
+    /// horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for all horizons.
     ///
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1], T = k, oldest first -> Δ -> five maps
-    /// `[B, out_i, H/2^(i+1), W/2^(i+1)]`
-    pub fn forward_t(
-        &self,
-        frames: &Tensor,
-        horizons: &[i64],
-        train: bool,
-    ) -> BTreeMap<i64, Vec<Tensor>> {
+    /// `frames`: `[B, T, 3, H, W]` in [0, 1], T = k, oldest first -> five maps
+    /// `[K·B, out_i, H/2^(i+1), W/2^(i+1)]`
+    pub fn forward_stacked(&self, frames: &Tensor, horizons: &[i64], train: bool) -> Stacked {
         let per_scale = self.encode(frames, train);
         let Some(fc) = &self.forecasting else {
             // single-frame configuration: the last frame's features serve every horizon
@@ -118,38 +114,30 @@ impl SwinForecaster {
                 .map(|f| f.select(1, f.size()[1] - 1))
                 .collect();
             let maps = self.adapter.forward(&last);
-            return horizons
-                .iter()
-                .map(|&d| (d, maps.iter().map(|m| m.shallow_clone()).collect()))
-                .collect();
+            let mut hs = horizons.to_vec();
+            hs.sort_unstable();
+            hs.dedup();
+            let k = hs.len() as i64;
+            let maps = maps.iter().map(|m| m.repeat([k, 1, 1, 1])).collect();
+            return Stacked { horizons: hs, maps };
         };
         let f_t = fc.temporal.forward_t(&per_scale, train);
-        let future = fc.forecast.forward_t(&f_t, horizons, train);
-        future
-            .into_iter()
-            .map(|(d, feats)| (d, self.adapter.forward(&feats)))
-            .collect()
+        let future = Stacked::from_map(fc.forecast.forward_t(&f_t, horizons, train));
+        Stacked {
+            maps: self.adapter.forward(&future.maps),
+            horizons: future.horizons,
+        }
     }
 
-    /// Single-frame features of each frame separately (the Oracle on its target frames).
+    /// Single-frame features of each frame separately (the Oracle on its target frames), stacked
+    /// frame-major: rows `j·B..(j+1)·B` are frame j.
     ///
     /// # Shapes
-    /// `frames`: `[B, K, 3, H, W]` in [0, 1] -> K lists of five maps `[B, out_i, H/2^(i+1), W/2^(i+1)]`
-    pub fn per_frame_t(&self, frames: &Tensor, train: bool) -> Vec<Vec<Tensor>> {
-        let (b, k) = (frames.size()[0], frames.size()[1]);
-        let per_scale = self.encode(frames, train);
-        // [B, K, C_s, H_s, W_s] -> [B*K, C_s, H_s, W_s], adapted once for all frames
+    /// `frames`: `[B, K, 3, H, W]` in [0, 1] -> five maps `[K·B, out_i, H/2^(i+1), W/2^(i+1)]`
+    pub fn per_frame_stacked(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        // [K, B, 3, H, W]: encode() flattens the first two dims, frame-major
+        let per_scale = self.encode(&frames.transpose(0, 1), train);
         let flat: Vec<Tensor> = per_scale.iter().map(|f| f.flatten(0, 1)).collect();
-        let maps = self.adapter.forward(&flat);
-        (0..k)
-            .map(|j| {
-                maps.iter()
-                    .map(|m| {
-                        let s = m.size();
-                        m.view([b, k, s[1], s[2], s[3]]).select(1, j) // [B, out_i, H_i, W_i]
-                    })
-                    .collect()
-            })
-            .collect()
+        self.adapter.forward(&flat)
     }
 }

@@ -11,11 +11,11 @@ use crate::data::batch::{collate, Batch};
 use crate::data::labels::LabelSet;
 use crate::data::sample::Sample;
 use crate::loss::{
-    bootstrapped_cross_entropy, center_loss, multiscale_photometric_loss, offset_loss,
+    bootstrapped_cross_entropy, center_loss, multiscale_photometric_loss_grouped, offset_loss,
     supervised_depth_loss, HardPixelMining, LossWeights, PhotometricConfig, PhotometricInputs,
 };
 use crate::model::depth_decoder::disp_to_depth;
-use crate::model::pose::PoseNet;
+use crate::model::pose::{transformation_from_parameters, PoseNet};
 use crate::train::{Losses, StepOutput, Task};
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
@@ -222,23 +222,125 @@ impl ForecastTask {
         self.loss.horizon_weights.get(k).copied().unwrap_or(1.0)
     }
 
-    /// Poses T_{target->source} for every photometric source of horizon index `k`. PoseNet sees
-    /// the colour-jittered frames (Monodepth2's `color_aug`); the loss compares clean ones.
-    fn poses(&self, batch: &Batch, k: usize, train: bool) -> Vec<Tensor> {
-        let t = &batch.targets[k];
+    /// Poses T_{target->source} `[B, 4, 4]` for every photometric (target, source) frame pair of
+    /// the batch, indexed `[k][j]` = horizon index k, source j. PoseNet sees the colour-jittered
+    /// frames (Monodepth2's `color_aug`); the loss compares clean ones. Every distinct
+    /// `[earlier, later]` input pair runs once, all in one PoseNet call: a pair serving two
+    /// targets (t+0 with source t+1, t+1 with source t) gives both transforms, inverted for the
+    /// target that comes later, as Monodepth2's `predict_poses` orients them.
+    pub fn poses(&self, batch: &Batch, train: bool) -> Vec<Vec<Tensor>> {
         let norm = |x: &Tensor| match self.pose_input {
             PoseInput::Monodepth2 => (x - 0.45) / 0.225,
             PoseInput::Imagenet => normalize_imagenet(x),
         };
-        let target = norm(&batch.frames.select(1, t.frame));
-        t.sources
+        let off = |f: i64| batch.frame_offsets[f as usize];
+        // (earlier, later) frame indices of each use, and the distinct pairs in first-use order
+        let mut pairs: Vec<(i64, i64)> = Vec::new();
+        let uses: Vec<Vec<(usize, bool)>> = batch
+            .targets
             .iter()
-            .map(|&s| {
-                let src = norm(&batch.frames.select(1, s));
-                let past = batch.frame_offsets[s as usize] < batch.frame_offsets[t.frame as usize];
-                self.pose.predict_pose(&target, &src, past, train)
+            .map(|t| {
+                t.sources
+                    .iter()
+                    .map(|&s| {
+                        let past = off(s) < off(t.frame);
+                        let pair = if past { (s, t.frame) } else { (t.frame, s) };
+                        let i = pairs.iter().position(|&p| p == pair).unwrap_or_else(|| {
+                            pairs.push(pair);
+                            pairs.len() - 1
+                        });
+                        (i, past)
+                    })
+                    .collect()
+            })
+            .collect();
+        if pairs.is_empty() {
+            return uses.iter().map(|_| Vec::new()).collect();
+        }
+        let frames = norm(&batch.frames); // [B, F, 3, H, W]
+        let input: Vec<Tensor> = pairs
+            .iter()
+            .map(|&(a, b)| Tensor::cat(&[frames.select(1, a), frames.select(1, b)], 1))
+            .collect();
+        let (aa, tr) = self.pose.pair_parameters(&Tensor::cat(&input, 0), train); // [P·B, 1, 3]
+        let bsz = batch.frames.size()[0];
+        uses.iter()
+            .map(|u| {
+                u.iter()
+                    .map(|&(i, past)| {
+                        let at = |x: &Tensor| x.narrow(0, i as i64 * bsz, bsz);
+                        transformation_from_parameters(&at(&aa), &at(&tr), past)
+                    })
+                    .collect()
             })
             .collect()
+    }
+
+    /// Photometric and smoothness terms `[K']` of the horizon indices `ks` (targets with the
+    /// same number of photometric sources), computed in one batched loss
+    /// ([`multiscale_photometric_loss_grouped`]): the disparities, target frames, sources and
+    /// poses of those horizons are stacked horizon-major on the batch dimension.
+    pub fn photometric_terms(
+        &self,
+        batch: &Batch,
+        ks: &[usize],
+        disps: &[&[Tensor]],
+        poses: &[Vec<Tensor>],
+        noise: Option<&[Tensor]>,
+    ) -> Result<(Tensor, Tensor)> {
+        let (min_d, max_d) = self.model.depth_range();
+        let clean = self.loss.photometric_images == PhotometricImages::Clean;
+        let frames = if clean { batch.clean() } else { &batch.frames };
+        let cat = |ts: Vec<Tensor>| {
+            if ts.len() == 1 {
+                ts.into_iter().next().unwrap_or_else(|| unreachable!())
+            } else {
+                Tensor::cat(&ts, 0)
+            }
+        };
+        let target = cat(ks
+            .iter()
+            .map(|&k| frames.select(1, batch.targets[k].frame))
+            .collect());
+        let stacked: Vec<Tensor> = (0..disps[0].len())
+            .map(|s| cat(disps.iter().map(|d| d[s].shallow_clone()).collect()))
+            .collect();
+        // the smoothness images per scale: antialiased resizes, as Monodepth2's PIL resizes are
+        // (a plain bilinear ×1/8 would alias)
+        let scaled: Vec<Tensor> = stacked
+            .iter()
+            .map(|d| {
+                let sz = d.size();
+                target.internal_upsample_bilinear2d_aa([sz[2], sz[3]], false, None, None)
+            })
+            .collect();
+        let n_src = batch.targets[ks[0]].sources.len();
+        let sources: Vec<Tensor> = (0..n_src)
+            .map(|j| {
+                cat(ks
+                    .iter()
+                    .map(|&k| frames.select(1, batch.targets[k].sources[j]))
+                    .collect())
+            })
+            .collect();
+        let pose: Vec<Tensor> = (0..n_src)
+            .map(|j| cat(ks.iter().map(|&k| poses[k][j].shallow_clone()).collect()))
+            .collect();
+        let g = ks.len() as i64;
+        let (k_rep, inv_k_rep) = (batch.k.repeat([g, 1, 1]), batch.inv_k.repeat([g, 1, 1]));
+        let inp = PhotometricInputs {
+            disps: &stacked,
+            target: &target,
+            target_scaled: &scaled,
+            sources: &sources,
+            poses: &pose,
+            k: &k_rep,
+            inv_k: &inv_k_rep,
+            min_depth: min_d,
+            max_depth: max_d,
+        };
+        let pl = multiscale_photometric_loss_grouped(&inp, &self.loss.photometric, noise, g)?;
+        Ok((pl.photo, pl.smooth))
     }
 
     /// The model's outputs for every horizon of `batch` (its frames chosen by [`model_frames`]).
@@ -254,10 +356,46 @@ impl ForecastTask {
         batch: &Batch,
         train: bool,
     ) -> Result<(Losses, BTreeMap<i64, HorizonOutputs>)> {
-        let dev = batch.frames.device();
         let out = self.forward(batch, train)?;
+        let losses = self.losses_of(batch, &out, train)?;
+        Ok((losses, out))
+    }
+
+    /// The losses of the model outputs `out` (of [`Self::forward`]) on `batch`: PoseNet and every
+    /// term (the photometric one batched over horizons).
+    pub fn losses_of(
+        &self,
+        batch: &Batch,
+        out: &BTreeMap<i64, HorizonOutputs>,
+        train: bool,
+    ) -> Result<Losses> {
+        let dev = batch.frames.device();
         let w = &self.loss.weights;
         let (min_d, max_d) = self.model.depth_range();
+        let nk = batch.targets.len();
+        let zero = || Tensor::zeros([], (Kind::Float, dev));
+        // per horizon index: photometric and smoothness terms (None: no sources / not used)
+        let mut photo_k: Vec<Option<(Tensor, Tensor)>> = (0..nk).map(|_| None).collect();
+        if w.photo + w.smooth > 0.0 {
+            let poses = self.poses(batch, train);
+            // horizons with the same number of sources share one batched loss
+            let mut counts: Vec<usize> = batch.targets.iter().map(|t| t.sources.len()).collect();
+            counts.sort_unstable();
+            counts.dedup();
+            for n in counts.into_iter().filter(|&n| n > 0) {
+                let ks: Vec<usize> = (0..nk)
+                    .filter(|&k| batch.targets[k].sources.len() == n)
+                    .collect();
+                let disps: Vec<&[Tensor]> = ks
+                    .iter()
+                    .map(|&k| out[&batch.targets[k].horizon].disp.as_slice())
+                    .collect();
+                let (p, sm) = self.photometric_terms(batch, &ks, &disps, &poses, None)?;
+                for (j, &k) in ks.iter().enumerate() {
+                    photo_k[k] = Some((p.get(j as i64), sm.get(j as i64)));
+                }
+            }
+        }
         let (mut photo, mut smooth, mut sem, mut cen, mut off, mut dep) = (
             Acc::default(),
             Acc::default(),
@@ -270,48 +408,11 @@ impl ForecastTask {
         for (k, t) in batch.targets.iter().enumerate() {
             let o = &out[&t.horizon];
             let hw = self.horizon_weight(k);
-            let mut tot = Tensor::zeros([], (Kind::Float, dev));
-            if !t.sources.is_empty() && w.photo + w.smooth > 0.0 {
-                let clean = self.loss.photometric_images == PhotometricImages::Clean;
-                let target = if clean {
-                    batch.target_image(k)
-                } else {
-                    batch.frames.select(1, t.frame)
-                };
-                // the smoothness images per scale: antialiased resizes, as Monodepth2's PIL
-                // resizes are (a plain bilinear ×1/8 would alias)
-                let scaled: Vec<Tensor> = o
-                    .disp
-                    .iter()
-                    .map(|d| {
-                        let s = d.size();
-                        target.internal_upsample_bilinear2d_aa([s[2], s[3]], false, None, None)
-                    })
-                    .collect();
-                let sources = if clean {
-                    batch.source_images(k).unbind(1)
-                } else {
-                    t.sources
-                        .iter()
-                        .map(|&s| batch.frames.select(1, s))
-                        .collect()
-                };
-                let poses = self.poses(batch, k, train);
-                let inp = PhotometricInputs {
-                    disps: &o.disp,
-                    target: &target,
-                    target_scaled: &scaled,
-                    sources: &sources,
-                    poses: &poses,
-                    k: &batch.k,
-                    inv_k: &batch.inv_k,
-                    min_depth: min_d,
-                    max_depth: max_d,
-                };
-                let pl = multiscale_photometric_loss(&inp, &self.loss.photometric, None)?;
-                tot = tot + &pl.photo * w.photo + &pl.smooth * w.smooth;
-                photo.add(&pl.photo * hw);
-                smooth.add(&pl.smooth * hw);
+            let mut tot = zero();
+            if let Some((pl, sm)) = &photo_k[k] {
+                tot = tot + pl * w.photo + sm * w.smooth;
+                photo.add(pl * hw);
+                smooth.add(sm * hw);
             }
             if let Some(p) = &t.panoptic {
                 let ls = bootstrapped_cross_entropy(
@@ -346,13 +447,10 @@ impl ForecastTask {
         if w.supervised_depth_on() {
             terms.push(("loss_depth".to_string(), dep.get(dev)));
         }
-        Ok((
-            Losses {
-                total: total.get(dev),
-                terms,
-            },
-            out,
-        ))
+        Ok(Losses {
+            total: total.get(dev),
+            terms,
+        })
     }
 }
 

@@ -8,8 +8,61 @@ use crate::model::config::ModelConfig;
 use crate::model::depth_decoder::DepthDecoder;
 use crate::model::panoptic_decoder::PanopticDecoder;
 use crate::model::task::HorizonOutputs;
+use std::collections::BTreeMap;
 use tch::nn;
 use tch::Tensor;
+
+/// Features of several horizons stacked on the batch dimension, horizon-major: rows
+/// `j·B..(j+1)·B` of every map belong to `horizons[j]`. Decoding them in one call is faster than
+/// one call per horizon and makes training-mode BatchNorm normalise over all horizons together,
+/// as its running statistics (used at evaluation) are blended over them.
+#[derive(Debug)]
+pub struct Stacked {
+    pub horizons: Vec<i64>,
+    /// five decoder inputs `[K·B, C_i, H_i, W_i]`
+    pub maps: Vec<Tensor>,
+}
+
+impl Stacked {
+    /// Stacks per-horizon maps (all horizons with the same number of maps and shapes).
+    pub fn from_map(per_horizon: BTreeMap<i64, Vec<Tensor>>) -> Self {
+        let horizons: Vec<i64> = per_horizon.keys().copied().collect();
+        let lists: Vec<Vec<Tensor>> = per_horizon.into_values().collect();
+        let n = lists.first().map_or(0, Vec::len);
+        let maps = (0..n)
+            .map(|i| {
+                let parts: Vec<&Tensor> = lists.iter().map(|l| &l[i]).collect();
+                if parts.len() == 1 {
+                    parts[0].shallow_clone()
+                } else {
+                    Tensor::cat(&parts, 0)
+                }
+            })
+            .collect();
+        Self { horizons, maps }
+    }
+}
+
+/// Splits stacked outputs back into one entry per horizon (views, no copies).
+pub fn split_outputs(o: HorizonOutputs, horizons: &[i64]) -> BTreeMap<i64, HorizonOutputs> {
+    let k = horizons.len() as i64;
+    let split = |t: &Tensor| t.chunk(k, 0);
+    let disp: Vec<Vec<Tensor>> = o.disp.iter().map(split).collect();
+    let (sem, cen, off) = (split(&o.semantic), split(&o.center), split(&o.offset));
+    horizons
+        .iter()
+        .enumerate()
+        .map(|(j, &d)| {
+            let out = HorizonOutputs {
+                disp: disp.iter().map(|s| s[j].shallow_clone()).collect(),
+                semantic: sem[j].shallow_clone(),
+                center: cen[j].shallow_clone(),
+                offset: off[j].shallow_clone(),
+            };
+            (d, out)
+        })
+        .collect()
+}
 
 /// `depth_head` + `semantic_head` + `instance_head`.
 #[derive(Debug)]
@@ -39,6 +92,15 @@ impl TaskDecoders {
     /// five maps at strides 2..32 of an `[B, 3, H, W]` image -> disparities `[B, 1, H/2^s, W/2^s]`,
     /// semantic `[B, C, H, W]`, center `[B, 1, H, W]`, offset `[B, 2, H, W]`
     pub fn forward_t(&self, feats: &[Tensor], train: bool) -> HorizonOutputs {
+        self.decode(feats, train)
+    }
+
+    /// Every horizon in one decoder call ([`Stacked`]), split back per horizon.
+    pub fn forward_stacked(&self, x: &Stacked, train: bool) -> BTreeMap<i64, HorizonOutputs> {
+        split_outputs(self.decode(&x.maps, train), &x.horizons)
+    }
+
+    fn decode(&self, feats: &[Tensor], train: bool) -> HorizonOutputs {
         let depth = self.depth_head.forward_t(feats, train);
         let pan = self.panoptic.forward_t(feats, train);
         HorizonOutputs {

@@ -31,6 +31,13 @@ const HEAD_CH: i64 = 32;
 /// Depthwise kernel of every separable conv.
 const DW_KERNEL: i64 = 5;
 
+/// The same values in channels-last strides (`x.contiguous(memory_format=torch.channels_last)`;
+/// tch has no memory-format argument, so through a permuted copy): convolutions, batch norms and
+/// resizes on such a tensor keep that layout.
+pub fn channels_last(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
+}
+
 fn up2(x: &Tensor) -> Tensor {
     let (h, w) = (x.size()[2], x.size()[3]);
     upsample_bilinear(x, [2 * h, 2 * w], true)
@@ -143,15 +150,18 @@ impl InstanceHead {
     /// # Shapes
     /// `feats`: five maps at strides 2..32 of an `[B, 3, H, W]` image → center `[B, 1, H, W]`,
     /// offset `[B, 2, H, W]`, thing_mask `[B, 2, H, W]`.
+    ///
+    /// The head runs in channels-last layout (its depthwise 5×5 convolutions, batch norms and
+    /// bilinear resizes are ≈ 2× faster so on CPU, measured in docs/benchmarks.md); the outputs
+    /// come back contiguous.
     pub fn forward_t(&self, feats: &[Tensor], train: bool) -> InstanceOutputs {
-        let x = self.decoder.forward_t(feats, train);
+        let nhwc: Vec<Tensor> = feats.iter().map(channels_last).collect();
+        let x = self.decoder.forward_t(&nhwc, train);
+        let head = |h: &InstanceSubHead| h.forward_t(&x, train).contiguous();
         InstanceOutputs {
-            center: self.center_head.forward_t(&x, train),
-            offset: self.offset_head.forward_t(&x, train),
-            thing_mask: self
-                .thing_mask_head
-                .as_ref()
-                .map(|h| h.forward_t(&x, train)),
+            center: head(&self.center_head),
+            offset: head(&self.offset_head),
+            thing_mask: self.thing_mask_head.as_ref().map(head),
         }
     }
 }
