@@ -31,6 +31,11 @@ pub struct GenDataArgs {
     /// worker threads (0 = all cores); does not change the output
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// colour rays per pixel side (n×n averaged, like a sensor integrating over its pixel;
+    /// 1 = one ray through the pixel centre, which aliases the textures); labels and depth
+    /// always come from the centre ray
+    #[arg(long, default_value_t = 1)]
+    pub supersample: usize,
 }
 
 impl GenDataArgs {
@@ -47,6 +52,7 @@ impl GenDataArgs {
             width: self.width.unwrap_or(w),
             seed: self.seed,
             threads: self.threads,
+            supersample: self.supersample,
         })
     }
 }

@@ -23,6 +23,21 @@ pub struct ForecastConfig {
     pub depth: usize,
     /// heads per scale, high to low resolution (paper: [3, 6, 12, 24])
     pub num_heads: Vec<i64>,
+    /// initialisation of `proj_out` (the paper gives none): `copy` starts every forecast at
+    /// F_{t+k} = F_t (the Swin half of `proj_out` zero, the skip half the identity, zero bias),
+    /// so an untrained forecaster equals the last-seen frame and learns the change; `default`
+    /// is tch's Kaiming-uniform linear init, under which the recursion's feature scale grows
+    /// with every step
+    pub init: ForecastInit,
+}
+
+/// `model.forecast.init`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ForecastInit {
+    #[default]
+    Copy,
+    Default,
 }
 
 impl Default for ForecastConfig {
@@ -31,6 +46,7 @@ impl Default for ForecastConfig {
             embed_dim: 96,
             depth: 2,
             num_heads: vec![3, 6, 12, 24],
+            init: ForecastInit::Copy,
         }
     }
 }
@@ -46,12 +62,26 @@ impl ForecastScale {
     fn new(p: nn::Path, c: i64, heads: i64, cfg: &ForecastConfig) -> Self {
         let e = cfg.embed_dim;
         let bcfg = BlockConfig::new(e, heads);
+        let proj_out = nn::linear(&p / "proj_out", e + c, c, Default::default());
+        if cfg.init == ForecastInit::Copy {
+            tch::no_grad(|| {
+                // weight [C, E + C]: input = cat[swin (E), F_t (C)] -> F_t
+                let mut w = proj_out.ws.shallow_clone();
+                let _ = w.zero_();
+                let _ = w
+                    .narrow(1, e, c)
+                    .copy_(&Tensor::eye(c, (w.kind(), w.device())));
+                if let Some(b) = &proj_out.bs {
+                    let _ = b.shallow_clone().zero_();
+                }
+            });
+        }
         Self {
             proj_in: nn::linear(&p / "proj_in", c, e, Default::default()),
             blocks: (0..cfg.depth)
                 .map(|j| SwinTransformerBlock::new(&p / "blocks" / j, &bcfg, j % 2 == 1, 0.0))
                 .collect(),
-            proj_out: nn::linear(&p / "proj_out", e + c, c, Default::default()),
+            proj_out,
         }
     }
 
@@ -132,12 +162,35 @@ mod tests {
     use tch::{Device, Kind};
 
     #[test]
+    fn copy_init_forecasts_the_last_frame_until_trained() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = ForecastConfig {
+            embed_dim: 12,
+            depth: 2,
+            num_heads: vec![3, 6],
+            init: ForecastInit::Copy,
+        };
+        let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
+        let f = vec![
+            Tensor::randn([2, 8, 6, 10], (Kind::Float, Device::Cpu)),
+            Tensor::randn([2, 16, 3, 5], (Kind::Float, Device::Cpu)),
+        ];
+        let out = tch::no_grad(|| m.forward_t(&f, &[1, 5], false));
+        for k in [1, 5] {
+            for (a, b) in out[&k].iter().zip(&f) {
+                assert!(a.allclose(b, 1e-6, 1e-6, false));
+            }
+        }
+    }
+
+    #[test]
     fn recursive_horizons_share_weights_and_shapes() {
         let vs = nn::VarStore::new(Device::Cpu);
         let cfg = ForecastConfig {
             embed_dim: 12,
             depth: 2,
             num_heads: vec![3, 6],
+            init: ForecastInit::Default,
         };
         let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
         let f = vec![

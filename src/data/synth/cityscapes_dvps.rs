@@ -122,7 +122,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             dt,
         });
     }
-    generate::render_frames(&specs, req.threads, |sp, f, fr, _| {
+    generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, _| {
         let (split, stem) = &stems[sp.index][f];
         let dir = root.join(format!("video_sequence/{split}"));
         let pan: Vec<u16> = fr

@@ -85,6 +85,9 @@ pub struct GenRequest {
     pub seed: u64,
     /// worker threads (0 = the machine's parallelism); never changes the output
     pub threads: usize,
+    /// colour samples per pixel side: n×n rays averaged (1 = one ray through the centre); the
+    /// labels and depth always come from the centre ray
+    pub supersample: usize,
 }
 
 impl GenRequest {
@@ -94,6 +97,12 @@ impl GenRequest {
         }
         if !(1..=100_000).contains(&self.frames) {
             bail!("--frames {}: must be between 1 and 100000", self.frames);
+        }
+        if !(1..=8).contains(&self.supersample) {
+            bail!(
+                "--supersample {}: must be between 1 and 8",
+                self.supersample
+            );
         }
         for (flag, v) in [("--height", self.height), ("--width", self.width)] {
             if !(16..=8192).contains(&v) {
@@ -201,6 +210,7 @@ pub struct SeqSpec {
 pub fn render_frames(
     specs: &[SeqSpec],
     threads: usize,
+    supersample: usize,
     write: impl Fn(&SeqSpec, usize, &Frame, &[[f32; 4]]) -> Result<()> + Sync,
 ) -> Result<()> {
     let jobs: Vec<(usize, usize)> = specs
@@ -218,7 +228,7 @@ pub fn render_frames(
         let sp = &specs[s];
         let t = f as f64 * sp.dt;
         let cam = &sp.cams[f];
-        let frame = render::render(&sp.scene, t, cam);
+        let frame = render::render(&sp.scene, t, cam, supersample);
         let pts = match &sp.cam_to_velo {
             Some(c2v) => lidar::scan(&sp.scene, t, cam, &frame, c2v, sp.skip_first_col),
             None => Vec::new(),
@@ -252,6 +262,7 @@ mod tests {
             width: 16,
             seed: 0,
             threads: 1,
+            supersample: 1,
         };
         assert!(r.validate().is_ok());
         r.width = 0;

@@ -34,9 +34,14 @@ pub struct Camera {
 impl Camera {
     /// Ray direction in camera coordinates through the centre of pixel (row, col); z = 1.
     pub fn ray_cam(&self, row: usize, col: usize) -> V3 {
+        self.ray_cam_at(row as f64, col as f64)
+    }
+
+    /// Ray direction through the continuous pixel-index position (row, col); z = 1.
+    pub fn ray_cam_at(&self, row: f64, col: f64) -> V3 {
         [
-            (col as f64 + self.pix_off - self.cx) / self.fx,
-            (row as f64 + self.pix_off - self.cy) / self.fy,
+            (col + self.pix_off - self.cx) / self.fx,
+            (row + self.pix_off - self.cy) / self.fy,
             1.0,
         ]
     }
@@ -209,8 +214,10 @@ fn screen_rect(prim: &Prim, w2c: &Affine, cam: &Camera) -> Option<(usize, usize,
     ))
 }
 
-/// Renders the scene at time `t` through `cam`.
-pub fn render(scene: &Scene, t: f64, cam: &Camera) -> Frame {
+/// Renders the scene at time `t` through `cam`. The colour of a pixel is the mean of
+/// `supersample`² rays on a regular grid inside it (1: the centre ray alone); class, instance
+/// and depth are the centre ray's.
+pub fn render(scene: &Scene, t: f64, cam: &Camera, supersample: usize) -> Frame {
     let (w, h) = (cam.width, cam.height);
     let o = cam.cam_to_world.t;
     let prims = scene.prims_at(t, o[0] - 40.0, o[0] + FAR);
@@ -243,19 +250,45 @@ pub fn render(scene: &Scene, t: f64, cam: &Camera) -> Frame {
                 for col in tx * TILE..((tx + 1) * TILE).min(w) {
                     let d = rot.apply(cam.ray_cam(row, col));
                     let k = row * w + col;
-                    let rgb = match nearest(&prims, idx, o, d) {
+                    let shade_ray = |d: V3, hit: Option<(f64, Option<(usize, V3)>)>| match hit {
                         Some((s, what)) => {
-                            let hit = hit_of(&prims, scene, o, d, s, what);
-                            f.class[k] = hit.class;
-                            f.inst[k] = hit.inst;
-                            f.depth[k] = s;
+                            let p = add(o, scale(d, s));
                             let dist = s * dot(d, d).sqrt();
                             match what {
-                                None => shade::shade_ground(hit.p, hit.class, dist, d),
-                                Some((i, n)) => shade::shade_prim(&prims[i], hit.p, n, dist, d),
+                                None => {
+                                    let class = hit_of(&prims, scene, o, d, s, what).class;
+                                    shade::shade_ground(p, class, dist, d)
+                                }
+                                Some((i, n)) => shade::shade_prim(&prims[i], p, n, dist, d),
                             }
                         }
                         None => shade::sky(d),
+                    };
+                    let centre = nearest(&prims, idx, o, d);
+                    if let Some((s, what)) = centre {
+                        let hit = hit_of(&prims, scene, o, d, s, what);
+                        f.class[k] = hit.class;
+                        f.inst[k] = hit.inst;
+                        f.depth[k] = s;
+                    }
+                    let rgb = if supersample <= 1 {
+                        shade_ray(d, centre)
+                    } else {
+                        let n = supersample;
+                        let mut acc = [0.0f64; 3];
+                        for i in 0..n {
+                            for j in 0..n {
+                                let dy = (i as f64 + 0.5) / n as f64 - 0.5;
+                                let dx = (j as f64 + 0.5) / n as f64 - 0.5;
+                                let ds =
+                                    rot.apply(cam.ray_cam_at(row as f64 + dy, col as f64 + dx));
+                                let c = shade_ray(ds, nearest(&prims, idx, o, ds));
+                                for (a, v) in acc.iter_mut().zip(c) {
+                                    *a += v / (n * n) as f64;
+                                }
+                            }
+                        }
+                        acc
                     };
                     for (dst, c) in f.rgb[3 * k..3 * k + 3].iter_mut().zip(rgb) {
                         *dst = shade::to_u8(c);
