@@ -61,8 +61,18 @@ train-kitti: build
 	@test -f "$(CODEPS_DECODERS)" || { echo "error: CoDEPS decoder weights $(CODEPS_DECODERS) missing: run '$(VPY) tools/convert_weights.py codeps --input <CoDEPS KITTI-360 checkpoint .pth> --trust-pickle --only decoders --output $(CODEPS_DECODERS)'" >&2; exit 2; }
 	$(BIN) train --config configs/pdcast_kitti360.yaml --set data.root=$(KITTI360_ROOT) --set model.init.0.file=$(SWIN_WEIGHTS) --set model.init.1.file=$(CODEPS_DECODERS) --run-dir checkpoints/pdcast_kitti360 --resume auto
 
-bench: smoke-data
+BENCH_FULL_DATA := data/synthetic/kitti360_192x704
+
+$(BENCH_FULL_DATA)/synthetic_manifest.json: | build
+	$(BIN) gen-data kitti360 --out $(BENCH_FULL_DATA) --sequences 1 --frames 20 --height 192 --width 704 --seed 3
+
+# The step at the smoke config and at the paper's 192x704 (batch 1), each with its parts, the
+# matmul peak, the PyTorch eager peer and the counted FLOPs; then the loader and the scorer.
+bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 	$(CARGO) bench --bench throughput
+	PDCAST_BENCH_CONFIG=configs/pdcast_kitti360.yaml PDCAST_BENCH_STEPS=1 PDCAST_BENCH_PART_REPS=1 \
+	  PDCAST_BENCH_SET="data.root=$(BENCH_FULL_DATA),model.init=[],data.batch_size=1,device=cpu,data.workers=2" \
+	  $(CARGO) bench --bench throughput
 	$(CARGO) bench --bench data_loader
 	$(CARGO) bench --bench score
 

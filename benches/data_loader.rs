@@ -36,6 +36,7 @@ fn main() -> anyhow::Result<()> {
             width: 704,
             seed: 0,
             threads: 0,
+            supersample: 1,
         };
         generate(&req)?;
     }

@@ -141,5 +141,67 @@ fn main() -> anyhow::Result<()> {
     println!("  {:<42} {:>17.4}  (the step: {:.4})", "sum", sum, step);
     let peak = matmul_peak(task.vs.device());
     println!("fp32 matmul peak (1024², best of 6): {peak:.1} GFLOP/s");
+    if std::env::var("PDCAST_BENCH_PEER").as_deref() != Ok("0") {
+        peer(&cfg, &task, &batch, steps, step, peak)?;
+    }
+    Ok(())
+}
+
+/// The PyTorch eager peer (tools/reference/pdcast.py bench) on this model's weights and this
+/// batch, same threads: its step time, the ratio, and the FLOPs it counts per step (matmuls and
+/// convolutions of forward + backward) against pdcast's step time and the matmul peak.
+fn peer(
+    cfg: &Config,
+    task: &pdcast::model::task::ForecastTask,
+    batch: &pdcast::data::batch::Batch,
+    steps: usize,
+    step: f64,
+    peak: f64,
+) -> anyhow::Result<()> {
+    if task.vs.device() != Device::Cpu || cfg.model.name != "pdcast" {
+        println!("PyTorch peer: skipped (CPU and model.name pdcast only)");
+        return Ok(());
+    }
+    let dir = std::env::temp_dir().join(format!("pdcast-bench-peer-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let state = pdcast::train::checkpoint::TrainState::default();
+    let ckpt = dir.join("checkpoint.safetensors");
+    pdcast::train::checkpoint::save(&ckpt, &task.vs, vec![], &state, &cfg.to_yaml())?;
+    batch.save(&dir.join("batch.safetensors"))?;
+    let python = std::env::var("PDCAST_PYTHON").unwrap_or_else(|_| ".venv/bin/python".into());
+    let out = std::process::Command::new(python)
+        .args(["tools/reference/pdcast.py", "bench", "--dir"])
+        .arg(&dir)
+        .args(["--threads", &tch::get_num_threads().to_string()])
+        .args(["--steps", &steps.max(1).to_string()])
+        .output()?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let Some(line) = text.lines().rev().find(|l| l.starts_with('{')) else {
+        anyhow::bail!(
+            "PyTorch peer failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let v: serde_json::Value = serde_json::from_str(line)?;
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let peer_step = f("step_s");
+    println!(
+        "PyTorch eager peer, same batch and threads: step {:.3}s (forward {:.3}s, pose+losses {:.3}s, backward {:.3}s, optimiser {:.3}s); pdcast {:.3}s: pdcast is {:.2}x the peer",
+        peer_step,
+        f("forward_s"),
+        f("pose_losses_s"),
+        f("backward_s"),
+        f("optim_s"),
+        step,
+        peer_step / step
+    );
+    let flops = f("flops_per_step");
+    println!(
+        "counted FLOPs per step (forward+backward, matmul/conv, torch FlopCounterMode): {:.1} GFLOP; pdcast achieves {:.1} GFLOP/s = {:.0} % of the matmul peak",
+        flops / 1e9,
+        flops / 1e9 / step,
+        100.0 * flops / 1e9 / step / peak
+    );
     Ok(())
 }

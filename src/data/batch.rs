@@ -82,6 +82,43 @@ impl Batch {
         self.clean().select(1, self.targets[k].frame)
     }
 
+    /// Writes the batch's tensors and frame structure to one safetensors file (metadata `batch`:
+    /// frame offsets, input frames, and per target its horizon, frame, sources and whether it has
+    /// panoptic targets), the input of `tools/reference/pdcast.py parity|bench`.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        let mut t: Vec<(String, Tensor)> = vec![
+            ("frames".into(), self.frames.shallow_clone()),
+            ("images".into(), self.images.shallow_clone()),
+            ("k".into(), self.k.shallow_clone()),
+            ("inv_k".into(), self.inv_k.shallow_clone()),
+        ];
+        if let Some(c) = &self.clean_frames {
+            t.push(("clean_frames".into(), c.shallow_clone()));
+        }
+        let mut targets = vec![];
+        for (j, tg) in self.targets.iter().enumerate() {
+            t.push((format!("target{j}.depth"), tg.depth.shallow_clone()));
+            if let Some(p) = &tg.panoptic {
+                for (n, x) in [
+                    ("semantic", &p.semantic),
+                    ("semantic_weights", &p.semantic_weights),
+                    ("center", &p.center),
+                    ("center_weights", &p.center_weights),
+                    ("offset", &p.offset),
+                    ("offset_weights", &p.offset_weights),
+                ] {
+                    t.push((format!("target{j}.{n}"), x.shallow_clone()));
+                }
+            }
+            targets.push(serde_json::json!({"horizon": tg.horizon, "frame": tg.frame,
+                "sources": tg.sources, "panoptic": tg.panoptic.is_some()}));
+        }
+        let meta = serde_json::json!({"frame_offsets": self.frame_offsets,
+            "input_frames": self.input_frames, "targets": targets});
+        let meta = std::collections::HashMap::from([("batch".to_string(), meta.to_string())]);
+        crate::tensor_io::write(path, &t, meta)
+    }
+
     /// [B, S, 3, H, W] un-jittered photometric source images of horizon index `k`.
     pub fn source_images(&self, k: usize) -> Tensor {
         let idx = Tensor::from_slice(&self.targets[k].sources).to_device(self.frames.device());

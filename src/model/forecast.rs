@@ -23,11 +23,11 @@ pub struct ForecastConfig {
     pub depth: usize,
     /// heads per scale, high to low resolution (paper: [3, 6, 12, 24])
     pub num_heads: Vec<i64>,
-    /// initialisation of `proj_out` (the paper gives none): `copy` starts every forecast at
-    /// F_{t+k} = F_t (the Swin half of `proj_out` zero, the skip half the identity, zero bias),
-    /// so an untrained forecaster equals the last-seen frame and learns the change; `default`
-    /// is tch's Kaiming-uniform linear init, under which the recursion's feature scale grows
-    /// with every step
+    /// initialisation of `proj_out` (the paper gives none): `default` is tch's Kaiming-uniform
+    /// linear init, under which the recursion's feature scale grows with every step; `copy`
+    /// starts every forecast at F_{t+k} = F_t (the Swin half of `proj_out` zero, the skip half
+    /// the identity, zero bias), so an untrained forecaster equals the last-seen frame and
+    /// learns the change (docs/architecture.md has what 40 smoke steps give with each)
     pub init: ForecastInit,
 }
 
@@ -35,8 +35,8 @@ pub struct ForecastConfig {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ForecastInit {
-    #[default]
     Copy,
+    #[default]
     Default,
 }
 
@@ -46,7 +46,7 @@ impl Default for ForecastConfig {
             embed_dim: 96,
             depth: 2,
             num_heads: vec![3, 6, 12, 24],
-            init: ForecastInit::Copy,
+            init: ForecastInit::Default,
         }
     }
 }
@@ -68,8 +68,7 @@ impl ForecastScale {
                 // weight [C, E + C]: input = cat[swin (E), F_t (C)] -> F_t
                 let mut w = proj_out.ws.shallow_clone();
                 let _ = w.zero_();
-                let _ = w
-                    .narrow(1, e, c)
+                w.narrow(1, e, c)
                     .copy_(&Tensor::eye(c, (w.kind(), w.device())));
                 if let Some(b) = &proj_out.bs {
                     let _ = b.shallow_clone().zero_();

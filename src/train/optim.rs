@@ -227,8 +227,11 @@ impl Optimizer {
                 .addcmul_(&grad, &grad.g_mul_scalar(1.0 - b2));
             let bc1 = 1.0 - b1.powi(p.step as i32);
             let bc2 = 1.0 - b2.powi(p.step as i32);
-            let denom = (v.sqrt() / bc2.sqrt()).g_add_scalar(eps);
-            let _ = p.tensor.g_add_(&((&*m / &denom) * (-lr / bc1)));
+            // one temporary: sqrt(v)/sqrt(bc2) + eps, turned in place into −lr/bc1 · m / that
+            let mut update = v.sqrt();
+            let _ = update.g_div_scalar_(bc2.sqrt()).g_add_scalar_(eps);
+            let _ = update.reciprocal_().g_mul_(&*m).g_mul_scalar_(-lr / bc1);
+            let _ = p.tensor.g_add_(&update);
         }
     }
 
