@@ -266,14 +266,16 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
         for k in ["pq", "sq", "rq"] {
             assert_eq!(a[k], b[k], "{h} {k}: eval {} vs score {}", a[k], b[k]);
         }
-        // PQ must be equal and the depth errors within the PNG's 1/256 m steps. PDC-Q combines
-        // both through a per-pixel threshold, so a quantisation step can flip a pixel, and with
-        // it a segment match (IoU 0.5) of these 2-frame sets: one flip in one of the 14 classes
-        // moves it by up to ≈ 1/14 · 0.5. The depth terms above already pin the depth.
+        // PQ must be equal and the depth errors within what the PNGs' 1/256 m steps allow: GT
+        // and prediction are both rounded (±1/512 m each), which moves a pixel's |d̂−d|/d by up
+        // to ≈ (1 + |d̂−d|/d)/(256·d), ≈ 0.006 at 1 m for this barely trained model (abs_rel ≈
+        // 0.5). PDC-Q combines both through a per-pixel threshold, so a step can flip a pixel,
+        // and with it a segment match (IoU 0.5) of these 2-frame sets: one flip in one of the 14
+        // classes moves it by up to ≈ 1/14 · 0.5.
         for (k, tol) in [
             ("pdcq", 0.04),
             ("depth.rmse", 0.02),
-            ("depth.abs_rel", 0.002),
+            ("depth.abs_rel", 0.006),
         ] {
             let get = |v: &serde_json::Value| {
                 k.split('.')
