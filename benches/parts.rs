@@ -22,10 +22,6 @@ pub struct PartTime {
     pub backward: f64,
 }
 
-fn rand_like(t: &Tensor) -> Tensor {
-    t.randn_like()
-}
-
 /// Seconds of the calling thread's CPU time (`/proc/thread-self/stat`, 10 ms ticks): with one
 /// intra-op thread, a clock that other processes on the machine do not inflate.
 pub fn thread_cpu() -> f64 {
@@ -59,7 +55,7 @@ fn time_part(name: &str, reps: usize, f: &dyn Fn() -> Vec<Tensor>) -> PartTime {
         let loss = outs
             .iter()
             .filter(|o| o.requires_grad())
-            .map(|o| (o * rand_like(o).detach()).sum(Kind::Float))
+            .map(|o| (o * o.randn_like().detach()).sum(Kind::Float))
             .reduce(|a, b| a + b);
         let t2 = now();
         if let Some(l) = loss {
@@ -137,18 +133,7 @@ pub fn profile_parts(
         .map(|i| leaf(&[nk * b, dec_ch[i], h >> (i + 1), w >> (i + 1)], dev))
         .collect();
     // distinct (earlier, later) frame pairs of the photometric sources
-    let mut uniq: Vec<(i64, i64)> = batch
-        .targets
-        .iter()
-        .flat_map(|t| {
-            t.sources
-                .iter()
-                .map(move |&s| (s.min(t.frame), s.max(t.frame)))
-        })
-        .collect();
-    uniq.sort_unstable();
-    uniq.dedup();
-    let npairs = uniq.len() as i64;
+    let npairs = pdcast::model::task::pose_pairs(batch).0.len() as i64;
     let pairs = Tensor::randn([npairs * b, 6, h, w], (Kind::Float, dev));
     let train = true;
     let mut out = vec![

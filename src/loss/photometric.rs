@@ -71,6 +71,18 @@ fn pool3(t: &Tensor) -> Tensor {
 }
 
 impl SsimTarget {
+    /// The same statistics for `n` copies of the image stacked on the batch dimension, without
+    /// recomputing them.
+    pub fn repeat(&self, n: i64) -> Self {
+        let r = |t: &Tensor| t.repeat([n, 1, 1, 1]);
+        Self {
+            image: r(&self.image),
+            padded: r(&self.padded),
+            mu: r(&self.mu),
+            sigma: r(&self.sigma),
+        }
+    }
+
     pub fn new(y: &Tensor) -> Self {
         let padded = y.reflection_pad2d([1, 1, 1, 1]);
         let mu = pool3(&padded);
@@ -368,7 +380,7 @@ pub fn multiscale_photometric_loss_grouped(
     let sources = Tensor::cat(inp.sources, 0);
     let poses = Tensor::cat(inp.poses, 0);
     let k_rep = inp.k.repeat([s_count, 1, 1]);
-    let target_rep = SsimTarget::new(&inp.target.repeat([s_count, 1, 1, 1]));
+    let target_rep = SsimTarget::new(inp.target).repeat(s_count);
     // [S·B, 1, H, W] -> [B, S, H, W]
     let per_slot = |pe: Tensor| pe.view([s_count, b, h, w]).transpose(0, 1);
     // identity losses do not depend on the scale (sources and target are full resolution)

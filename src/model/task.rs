@@ -152,6 +152,36 @@ pub fn normalize_imagenet(x: &Tensor) -> Tensor {
     (x - mean) / std
 }
 
+/// (index into the distinct pairs, source before the target)
+pub type PairUse = (usize, bool);
+
+/// The distinct `[earlier, later]` frame-index pairs PoseNet runs on for `batch`'s photometric
+/// sources, in first-use order, and for each target and source the pair it uses and whether the
+/// source comes first (its transform is then inverted, Monodepth2's `predict_poses`).
+pub fn pose_pairs(batch: &Batch) -> (Vec<(i64, i64)>, Vec<Vec<PairUse>>) {
+    let off = |f: i64| batch.frame_offsets[f as usize];
+    let mut pairs: Vec<(i64, i64)> = Vec::new();
+    let uses = batch
+        .targets
+        .iter()
+        .map(|t| {
+            t.sources
+                .iter()
+                .map(|&s| {
+                    let past = off(s) < off(t.frame);
+                    let pair = if past { (s, t.frame) } else { (t.frame, s) };
+                    let i = pairs.iter().position(|&p| p == pair).unwrap_or_else(|| {
+                        pairs.push(pair);
+                        pairs.len() - 1
+                    });
+                    (i, past)
+                })
+                .collect()
+        })
+        .collect();
+    (pairs, uses)
+}
+
 /// A forecaster with its PoseNet and losses: the engine's view of a model.
 pub struct ForecastTask {
     pub vs: nn::VarStore,
@@ -233,27 +263,7 @@ impl ForecastTask {
             PoseInput::Monodepth2 => (x - 0.45) / 0.225,
             PoseInput::Imagenet => normalize_imagenet(x),
         };
-        let off = |f: i64| batch.frame_offsets[f as usize];
-        // (earlier, later) frame indices of each use, and the distinct pairs in first-use order
-        let mut pairs: Vec<(i64, i64)> = Vec::new();
-        let uses: Vec<Vec<(usize, bool)>> = batch
-            .targets
-            .iter()
-            .map(|t| {
-                t.sources
-                    .iter()
-                    .map(|&s| {
-                        let past = off(s) < off(t.frame);
-                        let pair = if past { (s, t.frame) } else { (t.frame, s) };
-                        let i = pairs.iter().position(|&p| p == pair).unwrap_or_else(|| {
-                            pairs.push(pair);
-                            pairs.len() - 1
-                        });
-                        (i, past)
-                    })
-                    .collect()
-            })
-            .collect();
+        let (pairs, uses) = pose_pairs(batch);
         if pairs.is_empty() {
             return uses.iter().map(|_| Vec::new()).collect();
         }
