@@ -7,7 +7,7 @@ PYTHON ?= python3
 PDCAST_VENV ?= $(CURDIR)/.venv
 VENV := $(PDCAST_VENV)
 VPY := $(VENV)/bin/python
-STAMP := $(VENV)/.pdcast-setup-$(TORCH_VERSION)
+STAMP := $(VENV)/.pdcast-setup-$(TORCH_VERSION)-plots
 # The same variables for every cargo call, so torch-sys is never rebuilt (tch-rs#596).
 CARGO_ENV := LIBTORCH_USE_PYTORCH=1 VIRTUAL_ENV=$(VENV) PATH=$(VENV)/bin:$$PATH PDCAST_PYTHON=$(VPY)
 CARGO := $(CARGO_ENV) cargo
@@ -15,7 +15,7 @@ BIN := target/release/pdcast
 KITTI360_ROOT ?= data/KITTI-360
 RUN ?=
 
-.PHONY: setup build test test-one demo train-kitti train-smoke smoke-data bench lint fmt doctor
+.PHONY: setup build test test-one demo train-kitti train-smoke smoke-data bench benchmark lint fmt doctor
 
 setup: $(STAMP)
 
@@ -54,12 +54,14 @@ train-smoke: smoke-data
 
 SWIN_WEIGHTS ?= checkpoints/pretrained/swin_tiny.safetensors
 CODEPS_DECODERS ?= checkpoints/pretrained/codeps_decoders.safetensors
+CODEPS_POSE ?= checkpoints/pretrained/codeps_pose.safetensors
 
 train-kitti: build
 	@test -d "$(KITTI360_ROOT)/data_2d_raw" || { echo "error: KITTI-360 not found at $(KITTI360_ROOT) (no data_2d_raw/): set KITTI360_ROOT" >&2; exit 2; }
 	@test -f "$(SWIN_WEIGHTS)" || { echo "error: pretrained Swin-T weights $(SWIN_WEIGHTS) missing: download swin_tiny_patch4_window7_224.pth and run '$(VPY) tools/convert_weights.py swin --input swin_tiny_patch4_window7_224.pth --output $(SWIN_WEIGHTS)'" >&2; exit 2; }
 	@test -f "$(CODEPS_DECODERS)" || { echo "error: CoDEPS decoder weights $(CODEPS_DECODERS) missing: run '$(VPY) tools/convert_weights.py codeps --input <CoDEPS KITTI-360 checkpoint .pth> --trust-pickle --only decoders --output $(CODEPS_DECODERS)'" >&2; exit 2; }
-	$(BIN) train --config configs/pdcast_kitti360.yaml --set data.root=$(KITTI360_ROOT) --set model.init.0.file=$(SWIN_WEIGHTS) --set model.init.1.file=$(CODEPS_DECODERS) --run-dir checkpoints/pdcast_kitti360 --resume auto
+	@test -f "$(CODEPS_POSE)" || { echo "error: CoDEPS PoseNet weights $(CODEPS_POSE) missing: run '$(VPY) tools/convert_weights.py codeps --input <CoDEPS KITTI-360 checkpoint .pth> --trust-pickle --only pose --output $(CODEPS_POSE)'" >&2; exit 2; }
+	$(BIN) train --config configs/pdcast_kitti360.yaml --set data.root=$(KITTI360_ROOT) --set model.init.0.file=$(SWIN_WEIGHTS) --set model.init.1.file=$(CODEPS_DECODERS) --set model.init.2.file=$(CODEPS_POSE) --run-dir checkpoints/pdcast_kitti360 --resume auto
 
 BENCH_FULL_DATA := data/synthetic/kitti360_192x704
 
@@ -75,6 +77,13 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 	  $(CARGO) bench --bench throughput
 	$(CARGO) bench --bench data_loader
 	$(CARGO) bench --bench score
+
+# The paper's Table I on synthetic KITTI-360 (docs/results.md): trees, the four models of
+# configs/bench/*.yaml trained under one budget, eval, tables and plots; resumable (run it again
+# after an interruption). About 75 minutes on 2 CPU cores; BENCH_SCALE=N trains N times longer.
+BENCH_SCALE ?= 1
+benchmark: build
+	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)
 
 lint: setup
 	cargo fmt --check

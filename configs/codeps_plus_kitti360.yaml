@@ -16,6 +16,8 @@ model:
     - file: checkpoints/pretrained/codeps.safetensors
       prefix: ""
       allow_missing: [forecast.]
+  # CoDEPS's PoseNet was trained on ImageNet-normalised pairs
+  pose_input: imagenet
 data:
   kind: kitti360
   root: data/KITTI-360

@@ -1,10 +1,12 @@
 # [Depth + PS](+) baseline on KITTI-360 (paper "Baselines", Table I): a depth forecaster
 # (`depth.*`: Swin-T, spatio-temporal and forecasting modules, CoDEPS depth decoder) and a panoptic
 # forecaster (`panoptic.*`: the same trunk, CoDEPS semantic + instance heads), no shared weights.
-# Both encoders start from Swin-T, the decoders from CoDEPS:
+# Both encoders start from Swin-T, the decoders and PoseNet from CoDEPS (PoseNet fed
+# ImageNet-normalised pairs, as CoDEPS trained it):
 #   python tools/convert_weights.py swin --input swin_tiny_patch4_window7_224.pth --output checkpoints/pretrained/swin_tiny.safetensors
 #   python tools/convert_weights.py codeps --input cityscapes_pretrain.pth --trust-pickle --only depth_head --output checkpoints/pretrained/codeps_depth_head.safetensors
 #   python tools/convert_weights.py codeps --input cityscapes_pretrain.pth --trust-pickle --only semantic_head,instance_head --output checkpoints/pretrained/codeps_panoptic.safetensors
+#   python tools/convert_weights.py codeps --input cityscapes_pretrain.pth --trust-pickle --only pose --output checkpoints/pretrained/codeps_pose.safetensors
 # Together (default) or apart: `--set model.depth_ps_plus.train=depth`, then a second run with
 # `train=panoptic` whose `model.init` adds the first run's checkpoint at prefix `depth.`
 # (src/model/depth_ps_plus.rs).
@@ -29,6 +31,10 @@ model:
     - file: checkpoints/pretrained/codeps_panoptic.safetensors
       prefix: panoptic.
       allow_missing: [encoder., temporal., forecast., adapter.]
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [depth., panoptic.]
+  pose_input: imagenet
 data:
   kind: kitti360
   root: data/KITTI-360

@@ -3,6 +3,7 @@
 # (src/model/oracle.rs). Same initialisation as PDCast:
 #   python tools/convert_weights.py swin --input swin_tiny_patch4_window7_224.pth --output checkpoints/pretrained/swin_tiny.safetensors
 #   python tools/convert_weights.py codeps --input cityscapes_pretrain.pth --trust-pickle --only decoders --output checkpoints/pretrained/codeps_decoders.safetensors
+#   python tools/convert_weights.py codeps --input cityscapes_pretrain.pth --trust-pickle --only pose --output checkpoints/pretrained/codeps_pose.safetensors
 name: oracle_kitti360
 seed: 0
 device: auto
@@ -16,6 +17,10 @@ model:
     - file: checkpoints/pretrained/codeps_decoders.safetensors
       prefix: ""
       allow_missing: [encoder., adapter., pose.]
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [encoder., adapter., depth_head., semantic_head., instance_head.]
+  pose_input: imagenet
 data:
   kind: kitti360
   root: data/KITTI-360

@@ -1,8 +1,10 @@
 # PDCast on KITTI-360, the paper's setting (§IV): 192×704 feed, k = 4 past frames,
 # Δ ∈ {0, 1, 3, 5}, Adam at lr 1e-4, Swin-T encoder initialised from the converted official
-# weights and the decoders from a converted CoDEPS checkpoint:
+# weights, the decoders and PoseNet from a converted CoDEPS checkpoint (PoseNet fed
+# ImageNet-normalised pairs, as CoDEPS trained it):
 #   python tools/convert_weights.py swin --input swin_tiny_patch4_window7_224.pth --output checkpoints/pretrained/swin_tiny.safetensors
 #   python tools/convert_weights.py codeps --input codeps_kitti360.pth --trust-pickle --only decoders --output checkpoints/pretrained/codeps_decoders.safetensors
+#   python tools/convert_weights.py codeps --input codeps_kitti360.pth --trust-pickle --only pose --output checkpoints/pretrained/codeps_pose.safetensors
 # (--trust-pickle: CoDEPS checkpoints pickle non-tensor training state.)
 # Run with `make train-kitti` (data root from $KITTI360_ROOT). To train without the CoDEPS
 # decoders, drop the second `model.init` entry.
@@ -21,6 +23,11 @@ model:
     - file: checkpoints/pretrained/codeps_decoders.safetensors
       prefix: ""
       allow_missing: [encoder., temporal., forecast., adapter., pose.]
+    # CoDEPS's PoseNet (pose.encoder.*, pose.decoder.*)
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [encoder., temporal., forecast., adapter., depth_head., semantic_head., instance_head.]
+  pose_input: imagenet
 data:
   kind: kitti360
   root: data/KITTI-360

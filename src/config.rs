@@ -124,6 +124,7 @@ impl Config {
         for o in overrides {
             apply_override(&mut value, o)?;
         }
+        apply_loss_preset(&mut value)?;
         let cfg: Config = serde_path_to_error::deserialize(value).map_err(|e| {
             let path = e.path().to_string();
             anyhow!("key `{path}`: {}", e.into_inner())
@@ -174,6 +175,39 @@ impl Config {
 }
 
 /// Apply one `a.b.c=value` override; `value` is parsed as YAML (`1e-4`, `true`, `[0, 1]`, `cpu`).
+/// Fill the keys of `loss.preset`'s balance that the config leaves unset (the preset's values
+/// are in `crate::loss::LossPreset`). A resolved config has every key set, so this is a no-op
+/// when it is loaded again.
+fn apply_loss_preset(root: &mut Value) -> Result<()> {
+    let Some(loss) = root.get_mut("loss").filter(|l| l.is_mapping()) else {
+        return Ok(());
+    };
+    let Some(preset) = loss.get("preset").cloned() else {
+        return Ok(());
+    };
+    let preset: crate::loss::LossPreset = serde_yaml::from_value(preset)
+        .map_err(|e| anyhow!("key `loss.preset`: {e} (paper, codeps or panoptic_deeplab)"))?;
+    for (key, v) in preset.entries() {
+        let mut cur = &mut *loss;
+        let parts: Vec<&str> = key.split('.').collect();
+        for (i, part) in parts.iter().enumerate() {
+            if cur.is_null() {
+                *cur = Value::Mapping(Default::default());
+            }
+            let Value::Mapping(m) = cur else {
+                break; // not a mapping: deserialisation names the key
+            };
+            let k = Value::from(*part);
+            if i + 1 == parts.len() {
+                m.entry(k).or_insert(v.clone());
+                break;
+            }
+            cur = m.entry(k).or_insert(Value::Null);
+        }
+    }
+    Ok(())
+}
+
 pub fn apply_override(root: &mut Value, spec: &str) -> Result<()> {
     let (key, raw) = spec
         .split_once('=')

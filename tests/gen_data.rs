@@ -306,8 +306,11 @@ fn kitti360_layout_encodings_and_lidar() {
         "{ids:?}"
     );
     for (s, i) in sem.iter().zip(&inst) {
-        let id = if *i >= 1000 { i / 1000 } else { *i };
-        assert_eq!(id, *s as u16, "instance {i} on semantic {s}");
+        // semanticId·1000 + instanceId on every pixel, stuff with instance 0 (as released)
+        assert_eq!(i / 1000, *s as u16, "instance {i} on semantic {s}");
+        if ![11u8, 17, 24, 26].contains(s) {
+            assert_eq!(i % 1000, 0, "instance {i} on stuff {s}");
+        }
     }
     // LiDAR: X_rect = R_rect_00 · inv(T_cam0→velo) · X_velo, pixel = round(K X / z)
     let persp = calib(&root.join("calibration/perspective.txt"));

@@ -15,5 +15,5 @@ else
 fi
 echo "setup: installing torch==$torch_v and the reference packages into $venv"
 "$venv/bin/pip" install -q --disable-pip-version-check \
-  "torch==$torch_v" "torchvision==$tv_v" "timm==$timm_v" numpy safetensors tensorboard pyyaml
-"$venv/bin/python" -c 'import torch, timm, torchvision, safetensors, tensorboard; print("setup: torch", torch.__version__, "timm", timm.__version__)'
+  "torch==$torch_v" "torchvision==$tv_v" "timm==$timm_v" numpy safetensors tensorboard pyyaml matplotlib
+"$venv/bin/python" -c 'import torch, timm, torchvision, safetensors, tensorboard, matplotlib; print("setup: torch", torch.__version__, "timm", timm.__version__)'

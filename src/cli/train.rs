@@ -18,7 +18,8 @@ pub struct TrainArgs {
     /// `auto` (newest valid checkpoint of the run directory) or a checkpoint file
     #[arg(long)]
     pub resume: Option<String>,
-    /// stop with a checkpoint after this many optimiser steps (the schedule still spans train.steps)
+    /// stop with a checkpoint after this many optimiser steps (the schedule still spans
+    /// train.steps); 0 on a fresh run writes the initialisation as `step-00000000`
     #[arg(long)]
     pub stop_at_step: Option<u64>,
 }

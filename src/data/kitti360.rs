@@ -7,11 +7,12 @@
 //! - `data_2d_semantics/train/2013_05_28_drive_{split}_frames.txt`: `<rgb> <semantic>` per line;
 //! - `data_2d_raw/<seq>/image_00/data_rect/{frame:010}.png` (8-bit RGB);
 //! - `data_2d_semantics/train/<seq>/image_00/{semantic,instance}/{frame:010}.png` (8-bit label
-//!   id; 16-bit `semanticId*1000 + instanceId` where ≥ 1000, else the semantic id);
+//!   id; 16-bit `semanticId*1000 + instanceId` on every pixel, instanceId 0 off instances, as
+//!   the released PNGs and the official viewer have it (kitti360Scripts issue #5));
 //! - `data_3d_raw/<seq>/velodyne_points/data/{frame:010}.bin`; `data_poses/<seq>/poses.txt`.
 //!
-//! Thing pixels with an instance value < 1000 are crowd (Cityscapes convention; CoDEPS merges them
-//! into one instance instead). Split entries are the labelled frames; an anchor t is kept when
+//! Thing pixels with instanceId 0 (also a plain id < 1000, an older encoding) are crowd
+//! (Cityscapes convention; CoDEPS merges them into one instance instead). Split entries are the labelled frames; an anchor t is kept when
 //! every t+Δ is labelled and every needed image and target LiDAR scan exists.
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
@@ -250,7 +251,7 @@ impl Kitti360 {
             .iter()
             .zip(&i.data)
             .map(|(&t, &v)| {
-                if v >= 1000 && self.opts.labels.is_thing(t) {
+                if v % 1000 != 0 && v >= 1000 && self.opts.labels.is_thing(t) {
                     v as u32
                 } else {
                     0

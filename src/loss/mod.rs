@@ -20,6 +20,46 @@ pub use supervised_depth::{supervised_depth_loss, SupervisedDepthKind};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
+/// A named balance of the loss terms (`loss.preset`). The paper gives λ_center = 10 and
+/// λ_offset = 0.1 on top of Panoptic-DeepLab's weighted means; its two sources balance
+/// differently, and each is a plausible reading:
+///
+/// | preset | photo | smooth | sem | center | offset | centre/offset means | photometric frames |
+/// |---|---:|---:|---:|---:|---:|---|---|
+/// | `paper` | 1 | 1e-3 | 1 | 10 | 0.1 | weighted | clean |
+/// | `codeps` (`cfg/train_cityscapes.yaml`) | 10 | 1e-3 | 1 | 20 | 0.1 | plain | augmented |
+/// | `panoptic_deeplab` (its Cityscapes config) | 1 | 1e-3 | 1 | 200 | 0.01 | weighted | clean |
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LossPreset {
+    #[default]
+    Paper,
+    Codeps,
+    PanopticDeeplab,
+}
+
+impl LossPreset {
+    /// The preset's values as `(dotted key under loss, YAML value)`, what the config loader
+    /// fills in where the config leaves a key unset.
+    pub fn entries(self) -> Vec<(&'static str, serde_yaml::Value)> {
+        use serde_yaml::Value;
+        let (photo, center, offset, reduction, images) = match self {
+            LossPreset::Paper => (1.0, 10.0, 0.1, "weighted", "clean"),
+            LossPreset::Codeps => (10.0, 20.0, 0.1, "mean", "augmented"),
+            LossPreset::PanopticDeeplab => (1.0, 200.0, 0.01, "weighted", "clean"),
+        };
+        vec![
+            ("weights.photo", Value::from(photo)),
+            ("weights.smooth", Value::from(1e-3)),
+            ("weights.sem", Value::from(1.0)),
+            ("weights.center", Value::from(center)),
+            ("weights.offset", Value::from(offset)),
+            ("instance_reduction", Value::from(reduction)),
+            ("photometric_images", Value::from(images)),
+        ]
+    }
+}
+
 /// Weights of the loss terms (`loss.weights` in a config).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]

@@ -26,6 +26,10 @@ use tch::{nn, Device, Kind, Tensor};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct LossConfig {
+    /// where the unset `weights`, `instance_reduction` and `photometric_images` come from:
+    /// `paper` (default), `codeps` or `panoptic_deeplab` (`crate::loss::LossPreset`); keys set
+    /// in the config win over the preset
+    pub preset: crate::loss::LossPreset,
     pub weights: LossWeights,
     pub hard_pixel_mining: HardPixelMining,
     pub photometric: PhotometricConfig,

@@ -422,6 +422,16 @@ where
             tb.flush();
         }
     }
+    // `--stop-at-step` promises a checkpoint at the stop, also when the run is already there
+    // (`--stop-at-step 0` on a fresh run writes the initialisation itself, step 0)
+    if opts.stop_at.is_some() && last_ckpt.is_none() {
+        let existing = checkpoint::step_file(run_dir, state.step);
+        last_ckpt = Some(if existing.is_file() {
+            existing
+        } else {
+            save_checkpoint(cfg, &opt, vs, &state, run_dir, &config_yaml, None)?
+        });
+    }
     progress.finish();
     tb.flush();
     Ok(TrainSummary {

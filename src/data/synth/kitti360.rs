@@ -8,7 +8,7 @@
 //! data_2d_raw/<seq>/image_00/data_rect/<frame:010>.png        8-bit RGB
 //! data_2d_raw/<seq>/image_00/timestamps.txt
 //! data_2d_semantics/train/<seq>/image_00/semantic/<frame>.png      8-bit label ids
-//! data_2d_semantics/train/<seq>/image_00/instance/<frame>.png      16-bit id·1000+inst (or id)
+//! data_2d_semantics/train/<seq>/image_00/instance/<frame>.png      16-bit id·1000+inst (inst 0: stuff)
 //! data_2d_semantics/train/<seq>/image_00/semantic_rgb/<frame>.png  8-bit RGB palette
 //! data_2d_semantics/train/2013_05_28_drive_{train,val}_frames.txt  "<rgb path> <semantic path>"
 //! data_3d_raw/<seq>/velodyne_points/data/<frame>.bin           float32 x, y, z, reflectance
@@ -273,12 +273,9 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         let inst: Vec<u16> = (0..n)
             .map(|k| {
                 let (c, id) = (fr.class[k], fr.inst[k]);
-                let l = c.label_id() as u16;
-                if c.kitti360_has_instances() && id > 0 {
-                    l * 1000 + id
-                } else {
-                    l
-                }
+                // every pixel semanticId·1000 + instanceId, stuff with instanceId 0 (as released)
+                let inst = if c.kitti360_has_instances() { id } else { 0 };
+                c.label_id() as u16 * 1000 + inst
             })
             .collect();
         let rgb: Vec<u8> = fr.class.iter().flat_map(|c| c.color()).collect();
@@ -327,7 +324,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         exact_depth: format!("{EXACT_DEPTH}/<seq>/image_00/<frame:010>.png: 16-bit PNG, rectified-camera z in metres x 256, 0 = sky"),
         classes: ManifestClass::all(),
         notes: vec![
-            "instance/*.png: things (person 24, car 26) and the KITTI-360 hasInstances stuff (building 11, pole 17) are id*1000+inst (inst 1..999, constant over a sequence); other pixels hold the plain id".into(),
+            "instance/*.png: things (person 24, car 26) and the KITTI-360 hasInstances stuff (building 11, pole 17) are id*1000+inst (inst 1..999, constant over a sequence); every other pixel is id*1000 (instance 0), as the released PNGs".into(),
             "not written: image_01 / fisheye images, confidence/, instanceDict.json, sick_points, oxts, data_3d_semantics".into(),
             "LiDAR in view = one return per pixel centre on the beam rows; projecting with R_rect_00 * inv(cam_to_velo) and K = P_rect_00[:3,:3] gives the sidecar depth at those pixels".into(),
         ],

@@ -1,0 +1,35 @@
+# `make benchmark` (tools/benchmark.py): CoDEPS(+) under the budget of configs/bench/pdcast.yaml
+# (same data, resolution, batch, steps, optimiser, loss preset, decoders and PoseNet): CoDEPS's
+# ResNet-101 per past frame (its own encoder, at full width, randomly initialised) and the
+# spatio-temporal convolutional forecasting block over the k = 4 past frames.
+name: bench_codeps_plus
+seed: 0
+device: auto
+model:
+  name: codeps_plus
+  codeps_plus:
+    past_frames: 4
+data:
+  kind: kitti360
+  root: data/synthetic/bench_kitti360
+  resize: [64, 192]
+  past_frames: 4
+  horizons: [0, 1, 3, 5]
+  batch_size: 2
+  workers: 2
+  prefetch: 4
+loss:
+  preset: paper
+optim:
+  kind: adam
+  lr: 3.0e-4
+schedule:
+  kind: constant
+train:
+  steps: 300
+  checkpoint_every: 50
+  keep_last: 1
+  keep_best: false
+  log_every: 10
+  image_every: 0
+  progress: false

@@ -1,0 +1,40 @@
+# `make benchmark` (tools/benchmark.py): [Depth + PS](+) under the budget of
+# configs/bench/pdcast.yaml (same data, resolution, batch, steps, optimiser, loss preset, decoders
+# and PoseNet): two PDCast trunks of the same narrow width, one for depth, one for the panoptic
+# heads, trained together.
+name: bench_depth_ps_plus
+seed: 0
+device: auto
+model:
+  name: depth_ps_plus
+  encoder:
+    embed_dim: 24
+    num_heads: [1, 2, 4, 8]
+    drop_path_rate: 0.1
+  forecast:
+    embed_dim: 24
+    num_heads: [1, 2, 4, 8]
+data:
+  kind: kitti360
+  root: data/synthetic/bench_kitti360
+  resize: [64, 192]
+  past_frames: 4
+  horizons: [0, 1, 3, 5]
+  batch_size: 2
+  workers: 2
+  prefetch: 4
+loss:
+  preset: paper
+optim:
+  kind: adam
+  lr: 3.0e-4
+schedule:
+  kind: constant
+train:
+  steps: 300
+  checkpoint_every: 50
+  keep_last: 1
+  keep_best: false
+  log_every: 10
+  image_every: 0
+  progress: false

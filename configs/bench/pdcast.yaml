@@ -1,0 +1,41 @@
+# `make benchmark` (tools/benchmark.py): PDCast on the synthetic KITTI-360 benchmark tree, the
+# budget shared by every configs/bench/*.yaml: 64×192, batch 2, k = 4 past frames,
+# Δ ∈ {0, 1, 3, 5}, Adam 3e-4, `train.steps` × BENCH_SCALE optimiser steps, no pretrained weights
+# (none exist here). Decoders (CoDEPS depth / semantic / instance heads) and PoseNet at full width,
+# the same in every model; the Swin trunk narrow (embed 24), as in configs/smoke.yaml.
+name: bench_pdcast
+seed: 0
+device: auto
+model:
+  name: pdcast
+  encoder:
+    embed_dim: 24
+    num_heads: [1, 2, 4, 8]
+    drop_path_rate: 0.1
+  forecast:
+    embed_dim: 24
+    num_heads: [1, 2, 4, 8]
+data:
+  kind: kitti360
+  root: data/synthetic/bench_kitti360
+  resize: [64, 192]
+  past_frames: 4
+  horizons: [0, 1, 3, 5]
+  batch_size: 2
+  workers: 2
+  prefetch: 4
+loss:
+  preset: paper
+optim:
+  kind: adam
+  lr: 3.0e-4
+schedule:
+  kind: constant
+train:
+  steps: 300
+  checkpoint_every: 50
+  keep_last: 1
+  keep_best: false
+  log_every: 10
+  image_every: 0
+  progress: false

@@ -1,0 +1,154 @@
+//! `make benchmark` at a tiny scale (`tools/benchmark.py --tiny`: 2 steps on 2-sequence trees),
+//! so the pipeline cannot rot: trees, the four models' step-0 and trained checkpoints, the evals,
+//! the report written between its markers (the hand-written text around it kept), its tables
+//! equal to the evals' metrics.json, the plots, and the resume that skips finished stages.
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn bench(work: &Path, results: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(common::python())
+        .arg(common::repo("tools/benchmark.py"))
+        .args(["--tiny", "--bin", env!("CARGO_BIN_EXE_pdcast")])
+        .arg("--work")
+        .arg(work)
+        .arg("--results")
+        .arg(results)
+        .args(extra)
+        .output()
+        .expect("running tools/benchmark.py")
+}
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "benchmark failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The cells of the first table row named `name` after `heading`.
+fn row(md: &str, heading: &str, name: &str) -> Vec<String> {
+    let at = md
+        .find(heading)
+        .unwrap_or_else(|| panic!("no `{heading}` in\n{md}"));
+    let line = md[at..]
+        .lines()
+        .find(|l| l.starts_with(&format!("| {name} |")))
+        .unwrap_or_else(|| panic!("no row {name} after {heading}"));
+    line.trim_matches('|')
+        .split('|')
+        .map(|c| c.trim().to_string())
+        .collect()
+}
+
+#[test]
+fn benchmark_pipeline_end_to_end_and_resume() {
+    let dir = common::tmpdir("benchmark");
+    let work = dir.join("work");
+    let results = dir.join("results.md");
+    std::fs::write(
+        &results,
+        "# Results\n\nhand-written diagnosis\n\n<!-- benchmark:begin -->\nold\n<!-- benchmark:end -->\n\nmore text\n",
+    )
+    .unwrap();
+    let first = ok(&bench(&work, &results, &["--set", "threads=2"]));
+    for stage in [
+        "gen-data bench",
+        "init pdcast",
+        "train oracle",
+        "eval seed2 final",
+    ] {
+        assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
+    }
+    let md = std::fs::read_to_string(&results).unwrap();
+    assert!(md.starts_with("# Results\n\nhand-written diagnosis\n\n<!-- benchmark:begin -->"));
+    assert!(md
+        .trim_end()
+        .ends_with("<!-- benchmark:end -->\n\nmore text"));
+    assert!(!md.contains("\nold\n"));
+    // every model and the last-seen row, in both trees and at step 0
+    for heading in [
+        "### After 2 steps, held-out sequences of the benchmark tree",
+        "### After 2 steps, held-out sequences of a second tree",
+        "### At initialisation (step 0)",
+    ] {
+        for name in [
+            "Oracle",
+            "Last seen frame",
+            "CoDEPS(+)",
+            "[Depth + PS](+)",
+            "PDCast",
+        ] {
+            assert_eq!(row(&md, heading, name).len(), 14, "{heading} {name}");
+        }
+    }
+    // the table is the eval's metrics.json (PDCast first, its last-seen row beside it)
+    let j: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("eval/bench/final/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(j["model"], "pdcast");
+    let models: Vec<&str> = j["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["model"].as_str().unwrap())
+        .collect();
+    assert_eq!(models, ["codeps_plus", "depth_ps_plus", "oracle"]);
+    let heading = "### After 2 steps, held-out sequences of the benchmark tree";
+    let p = row(&md, heading, "PDCast");
+    let l = row(&md, heading, "Last seen frame");
+    for (k, h) in ["t+0", "t+1", "t+3", "t+5"].iter().enumerate() {
+        let want = |v: &serde_json::Value| format!("{:.2}", v.as_f64().unwrap());
+        assert_eq!(p[1 + 3 * k], want(&j["horizons"][h]["pdcq"]), "{h}");
+        assert_eq!(p[2 + 3 * k], want(&j["horizons"][h]["pq"]), "{h}");
+        assert_eq!(
+            p[3 + 3 * k],
+            want(&j["horizons"][h]["depth"]["rmse"]),
+            "{h}"
+        );
+        assert_eq!(
+            l[1 + 3 * k],
+            want(&j["last_seen_frame"]["horizons"][h]["pdcq"]),
+            "{h}"
+        );
+    }
+    assert!(md.contains("### Checks (as measured)"));
+    for png in ["horizons_bench.png", "horizons_seed2.png", "train_loss.png"] {
+        let b = std::fs::read(dir.join("results").join(png)).unwrap();
+        assert!(b.len() > 10_000 && b.starts_with(b"\x89PNG"), "{png}");
+    }
+    assert!(work
+        .join("runs/pdcast-init/step-00000000.safetensors")
+        .is_file());
+    // resumed: finished stages are skipped, a missing eval is redone, the report rewritten
+    std::fs::remove_file(work.join("eval/seed2/final/metrics.json")).unwrap();
+    let again = ok(&bench(&work, &results, &["--set", "threads=2"]));
+    assert!(again.contains("benchmark: eval seed2 final:"), "{again}");
+    for stage in [
+        "gen-data",
+        "init ",
+        "train ",
+        "eval bench",
+        "eval seed2 init",
+    ] {
+        assert!(
+            !again.contains(&format!("benchmark: {stage}")),
+            "{stage} rerun:\n{again}"
+        );
+    }
+    let md2 = std::fs::read_to_string(&results).unwrap();
+    assert_eq!(
+        row(&md2, heading, "PDCast"),
+        p,
+        "the same checkpoints give the same table"
+    );
+    // bad input: a clear error and exit 2
+    let bad = bench(&work, &results, &["--scale", "-1"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
+}

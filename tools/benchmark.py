@@ -1,0 +1,428 @@
+#!/usr/bin/env python3
+"""`make benchmark`: the paper's Table I on synthetic KITTI-360, end to end and resumable.
+
+Stages (each skipped when its output is already there, so an interrupted run resumes where it
+stopped; training itself resumes from its newest checkpoint with `--resume auto`):
+
+1. two synthetic trees (`pdcast gen-data kitti360`, default scene statistics): the benchmark tree
+   (train split = its first sequences, validation = its last max(1, N/5) sequences, never
+   trained on) and a second tree from another seed, of which only the validation split is used;
+2. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
+   initialisation (`pdcast train --stop-at-step 0`) and its training run (`train.steps` ×
+   BENCH_SCALE steps, the same for every model);
+3. `pdcast eval` of every model on both validation splits, PDCast first so that the
+   Last-seen-frame row is PDCast's own t+0 copied to every horizon; the same at step 0;
+4. the report: tables, checks, plots (PNG) and timings, written between the markers of the
+   results page (docs/results.md by default), figures beside it.
+
+Usage: python tools/benchmark.py [--scale S] [--work DIR] [--results FILE] [--tiny]
+"""
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+MODELS = [  # (config stem = model name, name in the paper's tables)
+    ("pdcast", "PDCast"),
+    ("codeps_plus", "CoDEPS(+)"),
+    ("depth_ps_plus", "[Depth + PS](+)"),
+    ("oracle", "Oracle"),
+]
+FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
+LAST_SEEN = "Last seen frame"
+BEGIN, END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
+THRESHOLDS = ["0.1", "0.25", "0.5"]
+
+
+def die(msg):
+    print(f"error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+class Bench:
+    def __init__(self, a):
+        self.a = a
+        self.root = Path(__file__).resolve().parent.parent
+        self.bin = Path(a.bin).resolve()
+        if not self.bin.is_file():
+            die(f"{self.bin}: no pdcast binary (run `make build`)")
+        self.work = Path(a.work).resolve()
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.timings_path = self.work / "timings.json"
+        self.timings = json.loads(self.timings_path.read_text()) if self.timings_path.is_file() else {}
+        self.steps = max(1, round(a.steps_base * a.scale))
+        self.trees = {
+            "bench": dict(seed=a.seed, dir=self.work / "data" / "bench_kitti360"),
+            "seed2": dict(seed=a.seed + 1, dir=self.work / "data" / "second_kitti360"),
+        }
+
+    # ---- running things -------------------------------------------------------------------
+    def run(self, stage, args, log=None):
+        cmd = [str(self.bin)] + [str(x) for x in args]
+        print(f"benchmark: {stage}: {' '.join(cmd)}", flush=True)
+        t0 = time.time()
+        out = open(log, "a") if log else None
+        try:
+            r = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT if out else None)
+        finally:
+            if out:
+                out.close()
+        dt = time.time() - t0
+        self.timings.setdefault(stage, []).append(round(dt, 2))
+        self.timings_path.write_text(json.dumps(self.timings, indent=1))
+        if r.returncode != 0:
+            tail = ""
+            if log and Path(log).is_file():
+                tail = "\n" + "".join(Path(log).read_text().splitlines(True)[-15:])
+            die(f"{stage} failed (exit {r.returncode}): {' '.join(cmd)}{tail}")
+
+    def config(self, model):
+        return self.root / "configs" / "bench" / f"{model}.yaml"
+
+    def sets(self, tree):
+        s = ["--set", f"data.root={self.trees[tree]['dir']}"]
+        for kv in self.a.set:
+            s += ["--set", kv]
+        return s
+
+    # ---- stages ---------------------------------------------------------------------------
+    def gen_data(self):
+        for name, t in self.trees.items():
+            if (t["dir"] / "synthetic_manifest.json").is_file():
+                continue
+            t["dir"].parent.mkdir(parents=True, exist_ok=True)
+            self.run(f"gen-data {name}", ["gen-data", "kitti360", "--out", t["dir"],
+                                          "--sequences", self.a.sequences, "--frames", self.a.frames,
+                                          "--height", 64, "--width", 192, "--seed", t["seed"]])
+
+    def ckpt(self, model, step, init=False):
+        d = self.work / "runs" / (f"{model}-init" if init else model)
+        return d / f"step-{step:08d}.safetensors"
+
+    def train(self):
+        (self.work / "runs").mkdir(parents=True, exist_ok=True)
+        for model, _ in MODELS:
+            init = self.ckpt(model, 0, init=True)
+            if not init.is_file():
+                self.run(f"init {model}", ["train", "--config", self.config(model), "--run-dir",
+                                           init.parent, "--stop-at-step", 0, "--resume", "auto",
+                                           *self.sets("bench"), "--set", f"train.steps={self.steps}"],
+                         log=self.work / "runs" / f"{model}-init.log")
+            final = self.ckpt(model, self.steps)
+            if final.is_file():
+                continue
+            self.run(f"train {model}", ["train", "--config", self.config(model), "--run-dir",
+                                        final.parent, "--resume", "auto", *self.sets("bench"),
+                                        "--set", f"train.steps={self.steps}"],
+                     log=self.work / "runs" / f"{model}.log")
+
+    def evaluate(self):
+        for tree in self.trees:
+            for when in ["init", "final"]:
+                out = self.work / "eval" / tree / when
+                ckpts = [self.ckpt(m, 0, init=True) if when == "init" else self.ckpt(m, self.steps)
+                         for m, _ in MODELS]
+                mj = out / "metrics.json"
+                if mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts):
+                    continue
+                args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree)]
+                for c in ckpts:
+                    args += ["--checkpoint", c]
+                if self.a.limit:
+                    args += ["--limit", self.a.limit]
+                out.mkdir(parents=True, exist_ok=True)
+                self.run(f"eval {tree} {when}", args, log=out.parent / f"{when}.log")
+
+    # ---- the report -----------------------------------------------------------------------
+    def rows(self, tree, when):
+        """{table name: per-horizon report} of one eval, paper names, Last seen frame included."""
+        j = json.loads((self.work / "eval" / tree / when / "metrics.json").read_text())
+        evals = [j] + j.get("rows", [])
+        names = dict(MODELS)
+        out = {}
+        for e in evals:
+            out[names[e["model"]]] = e["horizons"]
+        out[LAST_SEEN] = j["last_seen_frame"]["horizons"]
+        return out, j
+
+    def report(self):
+        res = Path(self.a.results).resolve()
+        fig_dir = res.parent / (res.stem)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        order = ["Oracle", LAST_SEEN, "CoDEPS(+)", "[Depth + PS](+)", "PDCast"]
+        hs = None
+        L = [BEGIN, "", "## The benchmark (`make benchmark`)", ""]
+        L += ["Generated by `tools/benchmark.py`; every number below is what this run measured."]
+        L += [""] + self.setup_lines() + [""]
+        checks = []
+        for tree, label in [("bench", "held-out sequences of the benchmark tree"),
+                            ("seed2", f"held-out sequences of a second tree (seed {self.trees['seed2']['seed']})")]:
+            rows, j = self.rows(tree, "final")
+            hs = sorted(rows["PDCast"].keys(), key=lambda h: int(h[2:]))
+            n = j["horizons"][hs[0]]["frames"]
+            L += [f"### After {self.steps} steps, {label} ({n} anchors)", ""]
+            L += self.main_table(rows, order, hs)
+            L += ["", "PDC-Q per depth threshold u (PDC-Q is their mean):", ""]
+            L += self.threshold_table(rows, order, hs)
+            L += ["", "PQ of things and stuff:", ""]
+            L += self.things_stuff_table(rows, order, hs)
+            L += [""]
+            checks += self.checks(rows, hs, label)
+            self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
+                               f"after {self.steps} steps, {label}")
+            L += [f"![PDC-Q and PQ against the horizon]({fig_dir.name}/horizons_{tree}.png)", ""]
+        rows0, _ = self.rows("bench", "init")
+        L += ["### At initialisation (step 0), benchmark tree", ""]
+        L += ["CoDEPS(+) starts as a copy of its own t+0 (its forecasting block ends in a "
+              "zero-initialised convolution); the others start from their random initialisation.", ""]
+        L += self.main_table(rows0, order, hs) + [""]
+        L += ["### Checks (as measured)", ""] + [f"- {c}" for c in checks] + [""]
+        self.plot_losses(fig_dir / "train_loss.png")
+        L += ["### Training", "", f"![training losses]({fig_dir.name}/train_loss.png)", ""]
+        L += self.timing_lines() + [""]
+        L += ["### Commands", "", "```sh"] + self.command_lines() + ["```", "", END]
+        text = res.read_text() if res.is_file() else "# Results\n\n"
+        if BEGIN in text and END in text:
+            pre, rest = text.split(BEGIN, 1)
+            post = rest.split(END, 1)[1]
+            text = pre + "\n".join(L) + post
+        else:
+            text = text.rstrip("\n") + "\n\n" + "\n".join(L) + "\n"
+        tmp = res.with_suffix(res.suffix + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(res)
+        print(f"benchmark: results in {res}")
+
+    def main_table(self, rows, order, hs):
+        head = ["Network"] + [f"{m} {h}" for h in hs for m in ("PDC-Q", "PQ", "RMSE")] + ["PDC-Q mean"]
+        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        for name in order:
+            r = rows[name]
+            cells = []
+            for h in hs:
+                cells += [f"{r[h]['pdcq']:.2f}", f"{r[h]['pq']:.2f}", f"{r[h]['depth']['rmse']:.2f}"]
+            mean = sum(r[h]["pdcq"] for h in hs) / len(hs)
+            L.append(f"| {name} | " + " | ".join(cells) + f" | {mean:.2f} |")
+        return L
+
+    def threshold_table(self, rows, order, hs):
+        head = ["Network"] + [f"{h} u={u}" for h in hs for u in THRESHOLDS]
+        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        for name in order:
+            r = rows[name]
+            L.append(f"| {name} | " + " | ".join(f"{r[h]['pdcq_u'][u]:.2f}" for h in hs for u in THRESHOLDS) + " |")
+        return L
+
+    def things_stuff_table(self, rows, order, hs):
+        head = ["Network"] + [f"{h} {k}" for h in hs for k in ("PQ", "PQ things", "PQ stuff")]
+        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        for name in order:
+            r = rows[name]
+            L.append(f"| {name} | " + " | ".join(f"{r[h][k]:.2f}" for h in hs
+                                                 for k in ("pq", "pq_things", "pq_stuff")) + " |")
+        return L
+
+    def checks(self, rows, hs, label):
+        fut = [h for h in hs if h != "t+0"]
+        out = []
+        p, l = rows["PDCast"], rows[LAST_SEEN]
+        for k, what in [("pdcq", "PDC-Q"), ("pq", "PQ")]:
+            wins = [h for h in fut if p[h][k] > l[h][k]]
+            out.append(f"{label}: PDCast above the last seen frame in {what} at "
+                       f"{len(wins)}/{len(fut)} future horizons ({', '.join(wins) or 'none'}): "
+                       + ", ".join(f"{h} {p[h][k]:.2f} vs {l[h][k]:.2f}" for h in fut))
+        o = rows["Oracle"]
+        names = {"pdcast": "PDCast", "codeps_plus": "CoDEPS(+)", "depth_ps_plus": "[Depth + PS](+)"}
+        beaten = [f"{names[m]} {h}" for m in FORECASTERS for h in fut
+                  if rows[names[m]][h]["pdcq"] >= o[h]["pdcq"]]
+        out.append(f"{label}: Oracle above every forecaster in PDC-Q at every future horizon: "
+                   + ("yes" if not beaten else "no (not above " + ", ".join(beaten) + ")"))
+        mean = {n: sum(rows[n][h]["pdcq"] for h in fut) / len(fut) for n in names.values()}
+        rank = sorted(mean, key=lambda n: -mean[n])
+        out.append(f"{label}: forecasters by PDC-Q mean over {', '.join(fut)}: "
+                   + " > ".join(f"{n} ({mean[n]:.2f})" for n in rank)
+                   + " (the paper: PDCast > [Depth + PS](+) > CoDEPS(+))")
+        return out
+
+    def setup_lines(self):
+        commit = git(self.root, "rev-parse", "--short", "HEAD")
+        dirty = git(self.root, "status", "--porcelain", "--untracked-files=no")
+        cpu = "unknown CPU"
+        try:
+            for line in open("/proc/cpuinfo"):
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+        except OSError:
+            pass
+        t = self.trees
+        return [
+            f"- Run: {datetime.date.today().isoformat()}, commit `{commit}`{' (with local changes)' if dirty else ''}, "
+            f"BENCH_SCALE {self.a.scale:g}.",
+            f"- Machine: {cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}; "
+            "the device each run trained on is in its log (`training … on Cpu|Cuda`).",
+            f"- Data: `pdcast gen-data kitti360` at 64×192, {self.a.sequences} sequences × {self.a.frames} "
+            f"frames, seed {t['bench']['seed']} (benchmark tree: train split = the first sequences, "
+            f"validation = the last max(1, N/5), never trained on) and seed {t['seed2']['seed']} "
+            "(second tree, only its validation split used); default scene statistics.",
+            f"- Budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser steps "
+            "of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant, loss preset `paper`, "
+            "no pretrained weights; CoDEPS decoders and PoseNet at full width in every model.",
+            f"- Last seen frame: PDCast's own t+0 forecast copied to every horizon. RMSE: median-scaled "
+            "depth error in metres (self-supervised depth); PDC-Q and PQ in %.",
+        ]
+
+    def timing_lines(self):
+        def total(stage):
+            return sum(self.timings.get(stage, []))
+        L = ["Wall time of each part (seconds; a resumed stage adds up its invocations):", "",
+             "| part | seconds | per step |", "|---|---:|---:|"]
+        for name in self.trees:
+            L.append(f"| gen-data {name} | {total('gen-data ' + name):.0f} | |")
+        for m, name in MODELS:
+            tt = total(f"train {m}")
+            L.append(f"| train {name} | {tt:.0f} | {tt / self.steps:.2f} |")
+        for tree in self.trees:
+            for when in ["init", "final"]:
+                L.append(f"| eval {tree} {when} (4 models) | {total(f'eval {tree} {when}'):.0f} | |")
+        inits = sum(total(f"init {m}") for m, _ in MODELS)
+        L.append(f"| step-0 checkpoints (4 models) | {inits:.0f} | |")
+        allt = sum(sum(v) for v in self.timings.values())
+        L.append(f"| **all** | **{allt:.0f}** ({allt / 60:.1f} min) | |")
+        return L
+
+    def command_lines(self):
+        L = [f"make benchmark BENCH_SCALE={self.a.scale:g}   # = python tools/benchmark.py --scale {self.a.scale:g}"]
+        seen = set()
+        for c in self.commands_planned():
+            if c not in seen:
+                seen.add(c)
+                L.append(c)
+        return L
+
+    def commands_planned(self):
+        w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
+        out = []
+        for name, t in self.trees.items():
+            out.append(f"pdcast gen-data kitti360 --out {w(t['dir'])} --sequences {self.a.sequences} "
+                       f"--frames {self.a.frames} --height 64 --width 192 --seed {t['seed']}")
+        root = f"data.root={w(self.trees['bench']['dir'])}"
+        for m, _ in MODELS:
+            out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m}-init --stop-at-step 0 "
+                       f"--set {root} --set train.steps={self.steps}")
+            out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m} --resume auto "
+                       f"--set {root} --set train.steps={self.steps}")
+        for tree, t in self.trees.items():
+            ck = " ".join(f"--checkpoint runs/{m}/step-{self.steps:08d}.safetensors" for m, _ in MODELS)
+            out.append(f"pdcast eval --config configs/bench/pdcast.yaml --set data.root={w(t['dir'])} "
+                       f"--out eval/{tree}/final {ck}")
+        return out
+
+    # ---- plots ----------------------------------------------------------------------------
+    def plot_horizons(self, rows, order, hs, path, title):
+        plt = pyplot()
+        x = [int(h[2:]) for h in hs]
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+        for ax, key, label in [(axes[0], "pdcq", "PDC-Q (%)"), (axes[1], "pq", "PQ (%)")]:
+            for name in order:
+                style = "--" if name in ("Oracle", LAST_SEEN) else "-"
+                ax.plot(x, [rows[name][h][key] for h in hs], style, marker="o", label=name)
+            ax.set_xlabel("horizon Δ (frames)")
+            ax.set_ylabel(label)
+            ax.set_xticks(x)
+            ax.grid(alpha=0.3)
+        axes[1].legend(fontsize=8)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+
+    def plot_losses(self, path):
+        plt = pyplot()
+        keys = ["loss", "loss_photo", "loss_sem", "loss_center", "loss_offset", "loss_smooth"]
+        fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+        for m, name in MODELS:
+            recs = []
+            p = self.work / "runs" / m / "metrics.jsonl"
+            if p.is_file():
+                recs = [json.loads(x) for x in p.read_text().splitlines() if x.strip()]
+            for ax, k in zip(axes.flat, keys):
+                pts = [(r["step"], r[k]) for r in recs if r.get(k) is not None]
+                if pts:
+                    s, v = zip(*pts)
+                    ax.plot(s, smooth(v), label=name)
+        for ax, k in zip(axes.flat, keys):
+            ax.set_title(k + " (summed over horizons)", fontsize=9)
+            ax.set_xlabel("step")
+            ax.grid(alpha=0.3)
+        axes[0][0].legend(fontsize=8)
+        fig.suptitle("training losses (unweighted terms; moving mean over 10 steps)", fontsize=10)
+        fig.tight_layout()
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+
+
+def smooth(v, n=10):
+    out, acc = [], []
+    for x in v:
+        acc.append(x)
+        if len(acc) > n:
+            acc.pop(0)
+        out.append(sum(acc) / len(acc))
+    return out
+
+
+def pyplot():
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        die("matplotlib is missing: run `make setup` (or pip install matplotlib into the venv)")
+    return plt
+
+
+def git(root, *args):
+    try:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scale", type=float, default=float(os.environ.get("BENCH_SCALE", "1")),
+                   help="multiplies the training steps (BENCH_SCALE; default 1 = the 75-minute CPU run)")
+    p.add_argument("--steps-base", type=int, default=300, help="steps at scale 1")
+    p.add_argument("--sequences", type=int, default=10)
+    p.add_argument("--frames", type=int, default=40)
+    p.add_argument("--seed", type=int, default=11, help="benchmark tree seed (the second tree: +1)")
+    p.add_argument("--work", default="checkpoints/benchmark", help="trees, runs, evals, timings")
+    p.add_argument("--results", default="docs/results.md", help="page the report is written into")
+    p.add_argument("--bin", default="target/release/pdcast")
+    p.add_argument("--limit", type=int, default=0, help="evaluate at most N anchors per tree (0 = all)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="extra config override for every train and eval (e.g. device=cpu)")
+    p.add_argument("--tiny", action="store_true",
+                   help="a few steps on tiny trees: the pipeline check of `make test`")
+    a = p.parse_args()
+    if not (a.scale > 0 and math.isfinite(a.scale)):
+        die(f"BENCH_SCALE {a.scale}: must be a positive number")
+    if a.tiny:
+        a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 12
+    b = Bench(a)
+    b.gen_data()
+    b.train()
+    b.evaluate()
+    b.report()
+
+
+if __name__ == "__main__":
+    main()
