@@ -123,21 +123,20 @@ class Bench:
                      log=self.work / "runs" / f"{model}.log")
 
     def evaluate(self):
-        for tree in self.trees:
-            for when in ["init", "final"]:
-                out = self.work / "eval" / tree / when
-                ckpts = [self.ckpt(m, 0, init=True) if when == "init" else self.ckpt(m, self.steps)
-                         for m, _ in MODELS]
-                mj = out / "metrics.json"
-                if mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts):
-                    continue
-                args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree)]
-                for c in ckpts:
-                    args += ["--checkpoint", c]
-                if self.a.limit:
-                    args += ["--limit", self.a.limit]
-                out.mkdir(parents=True, exist_ok=True)
-                self.run(f"eval {tree} {when}", args, log=out.parent / f"{when}.log")
+        for tree, when in [("bench", "init"), ("bench", "final"), ("seed2", "final")]:
+            out = self.work / "eval" / tree / when
+            ckpts = [self.ckpt(m, 0, init=True) if when == "init" else self.ckpt(m, self.steps)
+                     for m, _ in MODELS]
+            mj = out / "metrics.json"
+            if mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts):
+                continue
+            args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree)]
+            for c in ckpts:
+                args += ["--checkpoint", c]
+            if self.a.limit:
+                args += ["--limit", self.a.limit]
+            out.mkdir(parents=True, exist_ok=True)
+            self.run(f"eval {tree} {when}", args, log=out.parent / f"{when}.log")
 
     # ---- the report -----------------------------------------------------------------------
     def rows(self, tree, when):
@@ -288,9 +287,8 @@ class Bench:
         for m, name in MODELS:
             tt = total(f"train {m}")
             L.append(f"| train {name} | {tt:.0f} | {tt / self.steps:.2f} |")
-        for tree in self.trees:
-            for when in ["init", "final"]:
-                L.append(f"| eval {tree} {when} (4 models) | {total(f'eval {tree} {when}'):.0f} | |")
+        for stage in ["eval bench init", "eval bench final", "eval seed2 final"]:
+            L.append(f"| {stage} (4 models) | {total(stage):.0f} | |")
         inits = sum(total(f"init {m}") for m, _ in MODELS)
         L.append(f"| step-0 checkpoints (4 models) | {inits:.0f} | |")
         allt = sum(sum(v) for v in self.timings.values())
