@@ -1,8 +1,8 @@
 //! Link libtorch so the binary finds it without LD_LIBRARY_PATH and really loads libtorch_cuda.
 //!
 //! torch-sys only passes its rpath to its own C++ shim, and rustc links with --as-needed, which
-//! drops libtorch_cuda.so (nothing references its symbols). See
-//! ../shared/reference/rust_ecosystem.md §2.2: RUNPATH to torch/lib, --no-as-needed, -ltorch.
+//! drops libtorch_cuda.so (nothing references its symbols); LaurentMazare/tch-rs issues #787,
+//! #907, #980 and #984 give the fix: RUNPATH to torch/lib, --no-as-needed, -ltorch.
 //! Cargo applies these link args to every binary, test and bench of this package.
 
 fn main() {

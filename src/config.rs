@@ -5,7 +5,7 @@
 //! dotted path and the file. The resolved config (all defaults filled in) is what a run saves.
 use crate::data::DataConfig;
 use crate::device::{DeviceChoice, Precision};
-use crate::model::task::LossConfig;
+use crate::loss::LossConfig;
 use crate::model::ModelConfig;
 use crate::train::optim::OptimConfig;
 use crate::train::schedule::ScheduleConfig;
@@ -35,7 +35,61 @@ pub struct Config {
     pub schedule: ScheduleConfig,
     pub train: TrainConfig,
     /// panoptic post-processing of validation, pictures, `eval` and `predict`
-    pub postprocess: crate::metrics::postprocess::PostProcessConfig,
+    pub postprocess: PostProcessConfig,
+}
+
+/// Post-processing parameters (CoDEPS `panoptic_fusion` defaults); the `postprocess:` config
+/// section, used by validation, the TensorBoard pictures, `eval` and `predict`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PostProcessConfig {
+    /// centre score threshold; Panoptic-DeepLab 0.1
+    pub center_threshold: f64,
+    /// NMS max-pool kernel; 7
+    pub nms_kernel: i64,
+    /// most centres kept per image; 200
+    pub top_k: i64,
+    /// stuff segments smaller than this many pixels become void; CoDEPS 0 (Panoptic-DeepLab 2048)
+    pub stuff_area: i64,
+}
+
+impl PostProcessConfig {
+    /// Ranges the fusion relies on (an even NMS kernel would shift the pooled map).
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.nms_kernel < 1 || self.nms_kernel % 2 == 0 {
+            anyhow::bail!(
+                "key `postprocess.nms_kernel`: must be odd and >= 1 (got {})",
+                self.nms_kernel
+            );
+        }
+        if self.top_k < 1 {
+            anyhow::bail!("key `postprocess.top_k`: must be >= 1 (got {})", self.top_k);
+        }
+        if !(0.0..1.0).contains(&self.center_threshold) {
+            anyhow::bail!(
+                "key `postprocess.center_threshold`: must lie in [0, 1) (got {})",
+                self.center_threshold
+            );
+        }
+        if self.stuff_area < 0 {
+            anyhow::bail!(
+                "key `postprocess.stuff_area`: must be >= 0 (got {})",
+                self.stuff_area
+            );
+        }
+        Ok(())
+    }
+}
+
+impl Default for PostProcessConfig {
+    fn default() -> Self {
+        Self {
+            center_threshold: 0.1,
+            nms_kernel: 7,
+            top_k: 200,
+            stuff_area: 0,
+        }
+    }
 }
 
 /// What happens when the loss (or the gradient norm) is NaN or infinite.
@@ -330,7 +384,7 @@ mod tests {
         let e = err("data:\n  past_frames: 1\n");
         assert!(e.contains("data.past_frames"), "{e}");
         assert!(Config::from_yaml("model: {name: oracle}\ndata:\n  past_frames: 1\n", &[]).is_ok());
-        use crate::model::task::{InstanceReduction, PhotometricImages};
+        use crate::loss::{InstanceReduction, PhotometricImages};
         let c = Config::from_yaml(
             "loss:\n  instance_reduction: mean\n  photometric_images: augmented\n",
             &[],
@@ -339,7 +393,7 @@ mod tests {
         assert_eq!(c.loss.instance_reduction, InstanceReduction::Mean);
         assert_eq!(c.loss.photometric_images, PhotometricImages::Augmented);
         let c = Config::from_yaml("model:\n  pose_input: imagenet\n", &[]).unwrap();
-        assert_eq!(c.model.pose_input, crate::model::task::PoseInput::Imagenet);
+        assert_eq!(c.model.pose_input, crate::model::pose::PoseInput::Imagenet);
         let e = err("loss:\n  instance_reduction: median\n");
         assert!(e.contains("loss.instance_reduction"), "{e}");
         let e = err("postprocess:\n  nms_kernel: 6\n");

@@ -1,9 +1,9 @@
 //! Device selection, mixed-precision autocast and environment facts for `pdcast doctor`.
 //!
-//! tch's `autocast` only toggles CUDA autocast at its default dtype (fp16) and is a no-op without
-//! CUDA, so bf16 autocast calls the two libtorch 2.11 functions below through their exported C++
-//! symbols (read off `libtorch_cpu.so`; rust_ecosystem.md §1.6). `DeviceType` and `ScalarType`
-//! are `int8_t` enums: CPU = 0, CUDA = 1; BFloat16 = 15, Half = 5, Float = 6.
+//! tch's `autocast` (tch-rs `src/wrappers/tensor.rs`) only toggles CUDA autocast at its default
+//! dtype (fp16) and is a no-op without CUDA, so bf16 autocast calls the two libtorch 2.11 functions
+//! below through their exported C++ symbols (read off `libtorch_cpu.so`). `DeviceType` and
+//! `ScalarType` are `int8_t` enums: CPU = 0, CUDA = 1; BFloat16 = 15, Half = 5, Float = 6.
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 use tch::Device;

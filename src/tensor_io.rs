@@ -1,5 +1,5 @@
 //! safetensors files with metadata, between tch tensors and disk (tch's own writer has no
-//! metadata and rejects non-contiguous tensors; rust_ecosystem.md §1.8).
+//! metadata and rejects non-contiguous tensors; tch-rs `src/tensor/safetensors.rs`).
 use anyhow::{anyhow, bail, Context, Result};
 use safetensors::tensor::{Dtype, SafeTensors, View};
 use std::borrow::Cow;

@@ -2,9 +2,10 @@
 //! segment boundaries), and the forecast grid of the paper's qualitative figure (rows: frames,
 //! panoptic, depth; columns: horizons), all in tensor ops; used by TensorBoard logging and
 //! `predict`.
+use crate::config::PostProcessConfig;
 use crate::data::batch::Batch;
 use crate::data::labels::LabelSet;
-use crate::metrics::postprocess::{panoptic_fusion, PostProcessConfig};
+use crate::metrics::postprocess::panoptic_fusion;
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::task::HorizonOutputs;
 use crate::train::log::Picture;

@@ -4,7 +4,7 @@
 //! file and changes a variable's dtype to the file's; this loader compares both name sets and
 //! every shape, keeps the model's dtype (a float file tensor of another width is converted and
 //! reported, never adopted), and fails naming the file and the first offending keys
-//! (STYLE §2.3, SPEC §7).
+//! (checkpoint files: docs/formats.md, "Checkpoints").
 use anyhow::{bail, Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;

@@ -273,7 +273,7 @@ fn parameter_counts_at_full_size() {
         count("depth_ps_plus"),
         count("oracle"),
     );
-    // CoDEPS parts (reference §3.2): ResNet-101 without fc, decoders, PoseNet without fc
+    // CoDEPS parts (docs/benchmarks.md): ResNet-101 without fc, decoders, PoseNet without fc
     assert_eq!(cp["encoder"], 44_549_160 - 2_049_000);
     assert_eq!(cp["depth_head"], 9_014_100);
     assert_eq!(cp["semantic_head"], 9_042_190);

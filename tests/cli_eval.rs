@@ -320,7 +320,7 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
         "{md}"
     );
 
-    // predict: SPEC encodings at the input size, one folder per horizon, the picture grid
+    // predict: PNG encodings (docs/formats.md) at the input size, one folder per horizon, the grid
     let frames = input_frames();
     let fr: Vec<&str> = frames.iter().map(|p| p.to_str().unwrap()).collect();
     let pout = d.join("pred");

@@ -18,7 +18,7 @@ fn shipped_configs_parse() {
         }
         let c = Config::load(&p, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
         assert!(
-            pdcast::model::registry::MODELS.contains(&c.model.name.as_str()),
+            pdcast::model::config::MODELS.contains(&c.model.name.as_str()),
             "{}",
             p.display()
         );
@@ -82,7 +82,7 @@ fn shipped_configs_parse() {
     assert!(init[2].file.ends_with("codeps_pose.safetensors"));
     assert_eq!(
         paper.model.pose_input,
-        pdcast::model::task::PoseInput::Imagenet
+        pdcast::model::pose::PoseInput::Imagenet
     );
 }
 
@@ -90,7 +90,7 @@ fn shipped_configs_parse() {
 /// win, and a resolved config loads back to itself.
 #[test]
 fn loss_presets_fill_unset_keys() {
-    use pdcast::model::task::{InstanceReduction, PhotometricImages};
+    use pdcast::loss::{InstanceReduction, PhotometricImages};
     let c = Config::from_yaml("loss:\n  preset: codeps\n", &[]).unwrap();
     let w = &c.loss.weights;
     assert_eq!(

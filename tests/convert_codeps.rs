@@ -1,6 +1,6 @@
 //! `tools/convert_weights.py codeps` on a CoDEPS checkpoint fabricated by
 //! `tools/reference/codeps_fixture.py` in the layout CoDEPS saves (robot-learning-freiburg/CoDEPS
-//! @ 555c306 `io_utils/io_utils.py`; ../shared/reference/codeps_panopticdeeplab.md §3): the report
+//! @ 555c306 `io_utils/io_utils.py` `save_checkpoint`): the report
 //! and the `error:` / exit 2 paths, strict loading into CoDEPS(+), into PDCast's decoders through
 //! `model.init` (the paper's protocol) and into the two [Depth + PS](+) branches, and the outputs
 //! against the PyTorch modules that hold the same weights (tools/reference/heads.py, torchvision).
@@ -167,7 +167,7 @@ fn converter_reports_and_rejects_bad_input() {
     ] {
         assert!(report.contains(line), "report lacks `{line}`:\n{report}");
     }
-    // the CoDEPS config travels with the weights (reference §3.3)
+    // the CoDEPS config (`ckpt["config"]`, YAML) travels with the weights as metadata
     let meta = pdcast::tensor_io::read_metadata(&f.dir.join("all.safetensors")).unwrap();
     assert!(
         meta["codeps_config"].contains("make_depth: true"),

@@ -1,11 +1,11 @@
 //! Parity of the decoders with the PyTorch implementations in `tools/reference/heads.py`
-//! (written from ../shared/reference/swin_monodepth2.md §5 and codeps_panopticdeeplab.md §2-3,
-//! i.e. nianticlabs/monodepth2 @ b676244 `networks/depth_decoder.py`, `pose_decoder.py`,
+//! (written from nianticlabs/monodepth2 @ b676244 `networks/depth_decoder.py`, `pose_decoder.py`,
 //! `layers.py` and robot-learning-freiburg/CoDEPS @ 555c306 `models/*_head.py`). Each module is
 //! full size (real channel counts) on random encoder features of a 64×96 image; weights load
 //! through the strict loader, so the variable names and shapes must equal the PyTorch state dict
 //! exactly; outputs must agree within 1e-4 (fp32), in eval and, for the BN heads, train mode.
-//! `parameter_counts_at_full_size` checks the counts against the reference document (§3.2).
+//! `parameter_counts_at_full_size` checks the counts against hand counts of the CoDEPS modules and
+//! torchvision's published ResNet counts (docs/benchmarks.md).
 use anyhow::{ensure, Context, Result};
 use pdcast::model::depth_decoder::{DecoderLayout, DepthDecoder, DepthDecoderConfig};
 use pdcast::model::panoptic_decoder::{

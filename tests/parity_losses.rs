@@ -1,6 +1,5 @@
 //! Parity of `pdcast::loss` with the PyTorch implementations in `tools/reference/losses.py`
-//! (written from ../shared/reference/swin_monodepth2.md §5.5-5.6 — nianticlabs/monodepth2 @
-//! b676244 `layers.py`, `trainer.py` — and codeps_panopticdeeplab.md §4.3-4.4 —
+//! (written from nianticlabs/monodepth2 @ b676244 `layers.py`, `trainer.py` and
 //! bowenc0221/panoptic-deeplab @ cf8e20b, CoDEPS @ 555c306): every scalar loss within 1e-5
 //! relative, every intermediate map (SSIM, reprojection, back-projection, grid, warp) within 1e-5
 //! of its scale. The auto-masking noise is drawn from torch's generator after the same seed on

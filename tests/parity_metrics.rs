@@ -1,5 +1,5 @@
 //! `pdcast score` against the independent numpy reference `tools/reference/metrics.py`
-//! (panopticapi PQ semantics, PDC-Q depth masking, Monodepth2 compute_errors, written from SPEC §5).
+//! (panopticapi PQ semantics, PDC-Q depth masking, Monodepth2 compute_errors; docs/metrics.md).
 //! The reference writes seeded random GT/prediction PNG trees (stuff, thing instances, crowd,
 //! void, out-of-set classes, missing depth, two image sizes per horizon) and the numbers it
 //! expects; every number must agree to 1e-9 (relative). The panoptic fusion is compared exactly

@@ -6,7 +6,7 @@
 //!
 //! - official mode at 224×224 vs timm `forward_intermediates` (raw stage outputs)
 //! - dense mode at 192×704 and 102×150 vs a pad-then-roll reference of
-//!   Swin-Transformer-Semantic-Segmentation @ 87e6f905 (reference/swin_monodepth2.md §2, §8.2)
+//!   Swin-Transformer-Semantic-Segmentation @ 87e6f905 (docs/swin.md)
 //! - max |Δ| ≤ 1e-4 in fp32 on every stage, for both key layouts
 //! - bad weights through the CLI: `error:` naming file and keys, exit 2, no output written
 //!

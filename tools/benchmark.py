@@ -75,12 +75,18 @@ class Bench:
                 out.close()
         dt = time.time() - t0
         self.timings.setdefault(stage, []).append(round(dt, 2))
+        self.timings.setdefault("_commit", {})[stage] = self.commit()
         self.timings_path.write_text(json.dumps(self.timings, indent=1))
         if r.returncode != 0:
             tail = ""
             if log and Path(log).is_file():
                 tail = "\n" + "".join(Path(log).read_text().splitlines(True)[-15:])
             die(f"{stage} failed (exit {r.returncode}): {' '.join(cmd)}{tail}")
+
+    def commit(self):
+        c = git(self.root, "rev-parse", "--short", "HEAD")
+        dirty = git(self.root, "status", "--porcelain", "--untracked-files=no")
+        return c + ("+local changes" if dirty else "")
 
     def config(self, model):
         return self.root / "configs" / "bench" / f"{model}.yaml"
@@ -250,8 +256,7 @@ class Bench:
         return out
 
     def setup_lines(self):
-        commit = git(self.root, "rev-parse", "--short", "HEAD")
-        dirty = git(self.root, "status", "--porcelain", "--untracked-files=no")
+        ran = sorted(set(self.timings.get("_commit", {}).values())) or ["unknown"]
         cpu = "unknown CPU"
         try:
             for line in open("/proc/cpuinfo"):
@@ -262,8 +267,8 @@ class Bench:
             pass
         t = self.trees
         return [
-            f"- Run: {datetime.date.today().isoformat()}, commit `{commit}`{' (with local changes)' if dirty else ''}, "
-            f"BENCH_SCALE {self.a.scale:g}.",
+            f"- Report written {datetime.date.today().isoformat()} at commit `{self.commit()}`; the stages "
+            f"ran at {', '.join(f'`{c}`' for c in ran)}; BENCH_SCALE {self.a.scale:g}.",
             f"- Machine: {cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}; "
             "the device each run trained on is in its log (`training … on Cpu|Cuda`).",
             f"- Data: `pdcast gen-data kitti360` at 64×192, {self.a.sequences} sequences × {self.a.frames} "
@@ -291,7 +296,7 @@ class Bench:
             L.append(f"| {stage} (4 models) | {total(stage):.0f} | |")
         inits = sum(total(f"init {m}") for m, _ in MODELS)
         L.append(f"| step-0 checkpoints (4 models) | {inits:.0f} | |")
-        allt = sum(sum(v) for v in self.timings.values())
+        allt = sum(sum(v) for k, v in self.timings.items() if not k.startswith("_"))
         L.append(f"| **all** | **{allt:.0f}** ({allt / 60:.1f} min) | |")
         return L
 

@@ -12,17 +12,18 @@ swin: the official microsoft/Swin-Transformer @ f82860bf ``.pth`` (``{"model": .
 ``layers.{i}.downsample`` at the end of stage i, ``head.weight``, persistent
 ``relative_position_index`` / ``attn_mask`` buffers) and timm >= 0.9 state dicts
 (``layers.{i+1}.downsample`` at the start of stage i+1, ``head.fc.*``; ``features_only`` models
-use ``layers_N``), with the rename rules of timm ``checkpoint_filter_fn`` in reverse
-(../shared/reference/swin_monodepth2.md §3). Written names follow OFF, which is pdcast's layout.
+use ``layers_N``), with the rename rules of timm ``checkpoint_filter_fn``
+(``timm/models/swin_transformer.py``) in reverse. Written names follow OFF, which is pdcast's
+layout.
 
 resnet: a torchvision ResNet state dict (pytorch/vision ``torchvision/models/resnet.py``), or a
 Monodepth2 / CoDEPS ``ResnetEncoder`` one (``encoder.`` prefix stripped); drops ``fc.*`` and
 ``num_batches_tracked``; ``--num-input-images 2`` adapts conv1 for PoseNet as Monodepth2 does
 (``cat([w] * 2, 1) / 2``); ``--prefix`` prepends a name prefix (docs/decoders.md).
 
-codeps: a CoDEPS checkpoint (robot-learning-freiburg/CoDEPS @ 555c306 ``save_checkpoint``: a dict
-with ``config`` and ``state_dict`` = {module: state dict}; ../shared/reference/codeps_panopticdeeplab.md
-§3): ``backbone_po_depth`` -> ``encoder.*`` (CoDEPS(+)), ``backbone_pose_sflow`` / ``pose_head`` ->
+codeps: a CoDEPS checkpoint (robot-learning-freiburg/CoDEPS @ 555c306 ``io_utils/io_utils.py``
+``save_checkpoint``: a dict with ``config`` and ``state_dict`` = {module: state dict}):
+``backbone_po_depth`` -> ``encoder.*`` (CoDEPS(+)), ``backbone_pose_sflow`` / ``pose_head`` ->
 ``pose.encoder.*`` / ``pose.decoder.*``, ``depth_head`` / ``semantic_head`` / ``instance_head``
 unchanged; ``--only decoders`` writes the decoders alone (PDCast's and [Depth + PS](+)'s init).
 
@@ -390,7 +391,7 @@ def resnet_args(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------
 
 # CoDEPS modules (CodepsNet attributes = checkpoint keys, robot-learning-freiburg/CoDEPS @ 555c306
-# codeps/online_adap.py; ../shared/reference/codeps_panopticdeeplab.md §1.1, §3) -> (prefix
+# codeps/online_adap.py ``CodepsNet``, io_utils/io_utils.py) -> (prefix
 # stripped from the module's keys, pdcast prefix, --only group). pdcast names: CoDEPS(+)
 # (src/model/codeps_plus.rs) builds ResNet-101 at `encoder.` (torchvision names) and the decoders
 # under CoDEPS's own names; PoseNet (src/model/pose.rs) is `pose.encoder.` + `pose.decoder.net.`.
@@ -404,8 +405,8 @@ CODEPS_MODULES: Dict[str, Tuple[str, str, str]] = {
 }
 CODEPS_GROUPS = ("backbone", "pose", "depth_head", "semantic_head", "instance_head")
 CODEPS_ALIASES = {"all": CODEPS_GROUPS, "decoders": ("depth_head", "semantic_head", "instance_head")}
-CODEPS_R101 = (64, 256, 512, 1024, 2048)  # num_ch_enc of ResNet-101 (§2.1)
-CODEPS_DEC = (16, 32, 64, 128, 256)  # num_ch_dec (§2.2)
+CODEPS_R101 = (64, 256, 512, 1024, 2048)  # num_ch_enc of ResNet-101 (CoDEPS models/resnet_encoder.py)
+CODEPS_DEC = (16, 32, 64, 128, 256)  # num_ch_dec (CoDEPS models/depth_head.py)
 
 
 class Notes(list):
@@ -417,7 +418,7 @@ class Notes(list):
 
 
 def load_codeps(path: str, trust_pickle: bool) -> Tuple[Dict[str, "torch.Tensor"], List[str]]:
-    """A CoDEPS checkpoint as ``save_checkpoint`` writes it (§3.1: ``{"config", "state_dict":
+    """A CoDEPS checkpoint as ``save_checkpoint`` writes it (io_utils.py: ``{"config", "state_dict":
     {module: state dict | None, extras...}, "training_meta"}``), or a flat tensor file whose keys
     already start with the module names -> flat ``{module}.{key}`` dict and notes."""
     import torch
@@ -470,7 +471,7 @@ def load_codeps(path: str, trust_pickle: bool) -> Tuple[Dict[str, "torch.Tensor"
 
 
 def codeps_trunk_expected(enc) -> Dict[str, Tuple[int, ...]]:
-    """``upconvs_{0,1}.{i}.0.{weight,bias}`` of DepthHead / SemanticHead (§2.2, §3.2)."""
+    """``upconvs_{0,1}.{i}.0.{weight,bias}`` of DepthHead / SemanticHead (CoDEPS models/*_head.py)."""
     exp: Dict[str, Tuple[int, ...]] = {}
     for i in range(4, -1, -1):
         c0 = enc[4] if i == 4 else CODEPS_DEC[i + 1]
@@ -495,7 +496,7 @@ def codeps_separable(exp: Dict[str, Tuple[int, ...]], name: str, cin: int, cout:
 
 
 def codeps_instance_expected(enc, thing_mask: bool) -> Dict[str, Tuple[int, ...]]:
-    """InstanceHead keys (§2.5, §3.2): decoder.net.*, {center,offset}_head.net.*, thing mask."""
+    """InstanceHead keys (CoDEPS models/instance_head.py): decoder.net.*, {center,offset}_head.net.*, thing mask."""
     exp: Dict[str, Tuple[int, ...]] = {"decoder.net.conv.0.weight": (256, enc[4], 1, 1)}
     c = 256
     for i, (proj, out) in enumerate(zip((64, 32, 16), (256, 128, 128))):

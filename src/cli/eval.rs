@@ -5,9 +5,9 @@
 //! per checkpoint) to DIR.
 use super::score::write_outputs;
 use crate::config::Config;
+use crate::config::PostProcessConfig;
 use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::{evaluate, EvalOptions};
-use crate::metrics::postprocess::PostProcessConfig;
 use crate::metrics::report::markdown;
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
@@ -46,9 +46,9 @@ pub struct EvalArgs {
     /// evaluate at most N samples (0 = all)
     #[arg(long, default_value_t = 0)]
     pub limit: usize,
-    /// also write every scored frame as PNGs (SPEC §5) under OUT/frames/{gt,pred}/t+Δ/ (with
-    /// several checkpoints OUT/frames/<k>-<model>/...), which `pdcast score --gt OUT/frames/gt
-    /// --pred OUT/frames/pred` re-scores
+    /// also write every scored frame as PNGs (docs/formats.md) under OUT/frames/{gt,pred}/t+Δ/
+    /// (with several checkpoints OUT/frames/<k>-<model>/...), which `pdcast score --gt
+    /// OUT/frames/gt --pred OUT/frames/pred` re-scores
     #[arg(long)]
     pub save_predictions: bool,
 }
@@ -197,7 +197,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         j
     };
-    // the first checkpoint's numbers at the top level (SPEC keys); the others under `rows`
+    // the first checkpoint's numbers at the top level (`metrics.json` keys), the others in `rows`
     let mut j = row_json(first);
     if several {
         if let Some(o) = j.as_object_mut() {

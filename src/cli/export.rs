@@ -1,4 +1,5 @@
-//! `pdcast export --checkpoint CKPT --format torchscript|safetensors --out FILE` (SPEC §8).
+//! `pdcast export --checkpoint CKPT --format torchscript|safetensors --out FILE`; see
+//! docs/formats.md, "Export".
 //!
 //! - safetensors: the forecaster's variables with pdcast's names (PoseNet, a training-only
 //!   network, is left out) and a metadata header: model name, resolved config, label set.

@@ -1,5 +1,5 @@
 //! `pdcast gen-data kitti360|cityscapes-dvps|kitti-raw --out DIR [...]`: write a synthetic
-//! dataset in the exact on-disk layout of the real one (SPEC §4, §6; docs/datasets.md).
+//! dataset in the exact on-disk layout of the real one (docs/datasets.md; flags: docs/formats.md).
 use crate::data::synth::{generate, Dataset, GenRequest};
 use anyhow::Result;
 use clap::Args;

@@ -1,5 +1,5 @@
 //! `pdcast inspect swin`: run the Swin-T backbone on a stored tensor and write its stage outputs,
-//! so that converted weights can be checked against PyTorch (SPEC §4).
+//! so that converted weights can be checked against PyTorch (docs/formats.md, "Command line").
 //!
 //! ```text
 //! pdcast inspect swin --weights W.safetensors --input X.safetensors --output Y.safetensors [--mode dense|official]

@@ -30,7 +30,7 @@ pub enum Command {
     Doctor(doctor::DoctorArgs),
     /// Run a network part on stored tensors (e.g. `inspect swin`) to check converted weights
     Inspect(inspect::InspectArgs),
-    /// Export a checkpoint as TorchScript or safetensors (SPEC §8)
+    /// Export a checkpoint as TorchScript or safetensors (docs/formats.md)
     Export(export::ExportArgs),
     /// Train a model from a YAML config
     Train(train::TrainArgs),
@@ -40,7 +40,7 @@ pub enum Command {
     GenData(gen_data::GenDataArgs),
     /// Evaluate a checkpoint on the validation split: PDC-Q, PQ, depth, last-seen-frame baseline
     Eval(eval::EvalArgs),
-    /// Score prediction PNGs against GT PNGs (model-free; SPEC §5 layout)
+    /// Score prediction PNGs against GT PNGs (model-free; docs/formats.md layout)
     Score(score::ScoreArgs),
     /// Forecast from past frame image files: panoptic and depth PNGs and a picture grid
     Predict(predict::PredictArgs),

@@ -1,14 +1,14 @@
-//! `pdcast predict --config CFG --checkpoint CKPT --frames F1 F2 F3 F4 --out DIR` (SPEC §4): forecast
+//! `pdcast predict --config CFG --checkpoint CKPT --frames F1 F2 F3 F4 --out DIR`: forecast
 //! from past frames (oldest first). Writes, per horizon, `DIR/t+Δ/<stem>_panoptic.png` and
-//! `<stem>_depth.png` in the SPEC §5 encodings at the input images' resolution (panoptic resized
-//! nearest, depth bilinear; `<stem>` = the last frame's file stem, so DIR can be scored against a
-//! GT folder), and `DIR/grid.png`, the picture grid at feed size (rows: inputs, panoptic, depth;
-//! columns: horizons).
+//! `<stem>_depth.png` in the encodings of docs/formats.md at the input images' resolution (panoptic
+//! resized nearest, depth bilinear; `<stem>` = the last frame's file stem, so DIR can be scored
+//! against a GT folder), and `DIR/grid.png`, the picture grid at feed size (rows: inputs, panoptic,
+//! depth; columns: horizons).
 use crate::config::Config;
+use crate::config::PostProcessConfig;
 use crate::data::augment::resize_image;
 use crate::data::io::read_rgb8;
 use crate::metrics::evaluate::forecast;
-use crate::metrics::postprocess::PostProcessConfig;
 use crate::metrics::score::{encode_rgb8, write_frame_pngs, DEPTH_SUFFIX, PANOPTIC_SUFFIX};
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;

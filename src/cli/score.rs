@@ -1,6 +1,6 @@
 //! `pdcast score --gt DIR --pred DIR --labels codeps14|cityscapes19 [--out FILE]`: the model-free
-//! evaluator over PNG folders (SPEC §4–5). Prints the report; with `--out`, writes `metrics.json`
-//! to FILE and `report.md` beside it (atomically).
+//! evaluator over PNG folders (docs/formats.md, "`pdcast score` folders"). Prints the report; with
+//! `--out`, writes `metrics.json` to FILE and `report.md` beside it (atomically).
 use crate::data::labels::LabelSet;
 use crate::metrics::depth::DepthConfig;
 use crate::metrics::forecast::MetricsConfig;

@@ -4,9 +4,10 @@
 //! source coordinate (j + ½)/s − ½. Images use an antialiased triangle (bilinear) filter, labels
 //! and depth nearest (source pixel ⌊(j + ½)/s⌋), and intrinsics follow the same map:
 //! f' = f·s, c' = (c + ½)·s − ½. A crop at (y0, x0) gives c' = c − offset; a horizontal flip of
-//! width W gives cx' = W − 1 − cx and negates the x offset channel (codeps_panopticdeeplab.md §5.1,
-//! gotchas 8 and 19; CoDEPS itself scales c by the plain ratio and resizes labels with OpenCV's
-//! floor rule, a half-pixel difference we do not copy — see docs/datasets.md).
+//! width W gives cx' = W − 1 − cx and negates the x offset channel (as CoDEPS
+//! `datasets/preprocessing.py` `augment_data`; CoDEPS itself scales c by the plain ratio and
+//! resizes labels with OpenCV's floor rule, a half-pixel difference we do not copy — see
+//! docs/datasets.md).
 use rand::Rng;
 
 use super::config::ColorJitterConfig;

@@ -1,5 +1,5 @@
-//! Calibration and pose files of KITTI-360 and KITTI raw (metrics_datasets.md §5.4, §8.1;
-//! swin_monodepth2.md §7), parsed strictly: a missing key or a wrong count is an error that
+//! Calibration and pose files of KITTI-360 and KITTI raw (kitti360Scripts `helpers/project.py`;
+//! Monodepth2 `kitti_utils.py`), parsed strictly: a missing key or a wrong count is an error that
 //! names the file and the key. Matrices are row-major f64.
 use anyhow::{anyhow, bail, Result};
 use std::collections::BTreeMap;

@@ -1,5 +1,5 @@
-//! Cityscapes-DVPS reader (metrics_datasets.md §6; ViP-DeepLab `cityscapes-dvps/`, deeplab2
-//! `data/build_dvps_data.py`).
+//! Cityscapes-DVPS reader (ViP-DeepLab `cityscapes-dvps/`, deeplab2 `data/build_dvps_data.py`;
+//! docs/datasets.md).
 //!
 //! Layout: `video_sequence/{split}/{S:06}_{F:06}_{city}_{seq:06}_{frame:06}_{suffix}.png` with
 //! suffix `leftImg8bit` (8-bit RGB), `gtFine_instanceTrainIds` (16-bit, cityscapes19

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::labels::LabelSet;
 
-/// Which on-disk layout a dataset root follows (metrics_datasets.md §5, §6, §8.1).
+/// Which on-disk layout a dataset root follows (docs/datasets.md, "Layouts read").
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum DatasetKind {
@@ -32,7 +32,7 @@ impl DatasetKind {
     }
 }
 
-/// What the frame of a KITTI raw split entry is (metrics_datasets.md §8.2 ambiguity).
+/// What the frame of a KITTI raw split entry is (open for t+5 depth forecasting; docs/datasets.md).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum EntryFrame {
@@ -94,7 +94,7 @@ impl Default for DatasetConfig {
 /// UNVERIFIED per city). Cityscapes-DVPS ships no camera files.
 pub const CITYSCAPES_INTRINSICS: [f64; 4] = [2262.52, 2265.3017905988554, 1096.98, 513.137];
 
-/// Colour jitter ranges (CoDEPS preprocessing, codeps_panopticdeeplab.md §5.1); 0 disables one.
+/// Colour jitter ranges (CoDEPS `datasets/preprocessing.py` `augment_data`); 0 disables one.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct ColorJitterConfig {

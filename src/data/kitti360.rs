@@ -1,5 +1,5 @@
-//! KITTI-360 reader (metrics_datasets.md §5; codeps_panopticdeeplab.md §5.2; kitti360Scripts
-//! @40ee015, CoDEPS @555c306 `datasets/kitti_360.py`).
+//! KITTI-360 reader (KITTI-360 documentation page; kitti360Scripts @40ee015, CoDEPS @555c306
+//! `datasets/kitti_360.py`; docs/datasets.md).
 //!
 //! Layout read (root = `KITTI-360/`):
 //! - `calibration/perspective.txt` (P_rect_00, R_rect_00, S_rect_00), `calib_cam_to_velo.txt`,

@@ -1,5 +1,5 @@
-//! KITTI raw reader with Eigen split files (metrics_datasets.md §8.1; Monodepth2 @b676244
-//! `datasets/kitti_dataset.py`, `kitti_utils.py`, `splits/`).
+//! KITTI raw reader with Eigen split files (Monodepth2 @b676244 `datasets/kitti_dataset.py`,
+//! `kitti_utils.py`, `splits/`; docs/datasets.md).
 //!
 //! Layout: `<root>/<date>/<date>_drive_<NNNN>_sync/image_0{2,3}/data/{frame:010}.{png,jpg}`,
 //! `…/velodyne_points/data/{frame:010}.bin`, per date `calib_cam_to_cam.txt` and

@@ -1,15 +1,15 @@
 //! Label sets `codeps14` and `cityscapes19` and the raw-id → trainId tables of the readers.
 //!
-//! Sources (see `reference/codeps_panopticdeeplab.md` §1.4 and `reference/metrics_datasets.md`
-//! §5.5, §6): CoDEPS `datasets/cityscapes.py`, `datasets/kitti_360.py` (@555c306, after the
-//! "Fix label mapping" commit 3bee37a), kitti360Scripts `helpers/labels.py`, cityscapesScripts
-//! `helpers/labels.py`. Raw ids are the Cityscapes-style label ids used by Cityscapes
-//! `*_labelIds.png` and KITTI-360 `semantic/*.png`; KITTI-360 adds garage 34, gate 35, smallpole 37.
+//! Sources: CoDEPS `datasets/codeps_labels.py`, `datasets/cityscapes.py`, `datasets/kitti_360.py`
+//! (@555c306, after the "Fix label mapping" commit 3bee37a), kitti360Scripts `helpers/labels.py`,
+//! cityscapesScripts `helpers/labels.py`. Raw ids are the Cityscapes-style label ids used by
+//! Cityscapes `*_labelIds.png` and KITTI-360 `semantic/*.png`; KITTI-360 adds garage 34, gate 35,
+//! smallpole 37.
 use serde::{Deserialize, Serialize};
 
 /// Ignore / void semantic label.
 pub const IGNORE: u8 = 255;
-/// Panoptic void id (class 32, as Cityscapes-DVPS writes it; SPEC §5).
+/// Panoptic void id (class 32, as Cityscapes-DVPS writes it; docs/formats.md).
 pub const VOID_PANOPTIC: i32 = 32_000;
 /// Panoptic label divisor: id = class * 1000 + instance.
 pub const LABEL_DIVISOR: i32 = 1000;
@@ -37,7 +37,7 @@ const fn c(name: &'static str, thing: bool, color: [u8; 3]) -> ClassInfo {
     ClassInfo { name, thing, color }
 }
 
-/// codeps14 (codeps_panopticdeeplab.md §1.4 table).
+/// codeps14 (CoDEPS `datasets/codeps_labels.py`, `datasets/dataset.py`).
 const CODEPS14: [ClassInfo; 14] = [
     c("road", false, [128, 64, 128]),
     c("sidewalk", false, [244, 35, 232]),
@@ -55,7 +55,7 @@ const CODEPS14: [ClassInfo; 14] = [
     c("two-wheeler", true, [119, 11, 32]),
 ];
 
-/// cityscapes19 (metrics_datasets.md §5.5; colours from cityscapesScripts labels.py).
+/// cityscapes19 (kitti360Scripts `labels.py` trainIds; colours from cityscapesScripts labels.py).
 const CITYSCAPES19: [ClassInfo; 19] = [
     c("road", false, [128, 64, 128]),
     c("sidewalk", false, [244, 35, 232]),

@@ -1,11 +1,12 @@
 //! LiDAR scan → sparse depth map by projection, and its on-disk cache.
 //!
-//! Conventions (metrics_datasets.md §5.4, §8.1; swin_monodepth2.md §7; codeps_panopticdeeplab.md
-//! §5.2): a point is projected at the *native* image size with the dataset's rounding rule, then
-//! its native pixel (u, v) goes to the feed pixel (⌊(u+½)·W/Wn⌋, ⌊(v+½)·H/Hn⌋), the same
-//! centre-aligned mapping the label resize uses. Where several points land on one feed pixel the
-//! **closest** wins (both references leave "last write wins"; the reference doc recommends the
-//! nearest). Depth maps are cached per (scan file length + mtime, projection, sizes, rule, cap).
+//! Conventions (kitti360Scripts `viewer/kitti360Viewer3DRaw.py` `projectVeloToImage`; Monodepth2
+//! `kitti_utils.generate_depth_map`; CoDEPS `datasets/kitti_360.py`): a point is projected at the
+//! *native* image size with the dataset's rounding rule, then its native pixel (u, v) goes to the
+//! feed pixel (⌊(u+½)·W/Wn⌋, ⌊(v+½)·H/Hn⌋), the same centre-aligned mapping the label resize uses.
+//! Where several points land on one feed pixel the **closest** wins (the KITTI-360 viewer and
+//! CoDEPS let the last write win; see docs/datasets.md). Depth maps are cached per (scan file
+//! length + mtime, projection, sizes, rule, cap).
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 

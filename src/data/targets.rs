@@ -1,4 +1,4 @@
-//! Panoptic-DeepLab targets at feed resolution (codeps_panopticdeeplab.md §6; CoDEPS
+//! Panoptic-DeepLab targets at feed resolution (docs/datasets.md; CoDEPS
 //! `datasets/dataset.py get_offset_center`, Panoptic-DeepLab `target_transforms.py`).
 //!
 //! Input: a semantic map (trainIds of the label set, 255 = ignore) and an instance map (0 = no
@@ -10,7 +10,7 @@
 //!   else 1; centre weights: 1 on labelled non-crowd pixels; offset weights: 1 on instance pixels
 //!   (Panoptic-DeepLab's IGNORE_STUFF_IN_OFFSET);
 //! - the panoptic map `class*1000 + n` with n = 1.. per frame in key order, crowd/stuff `class*1000`,
-//!   void 32000 (SPEC §5).
+//!   void 32000 (docs/formats.md).
 use anyhow::{bail, Result};
 use std::collections::BTreeMap;
 

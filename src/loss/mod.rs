@@ -20,6 +20,55 @@ pub use supervised_depth::{supervised_depth_loss, SupervisedDepthKind};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
+/// The `loss:` section of a run config.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossConfig {
+    /// where the unset `weights`, `instance_reduction` and `photometric_images` come from:
+    /// `paper` (default), `codeps` or `panoptic_deeplab` ([`LossPreset`]); keys set
+    /// in the config win over the preset
+    pub preset: LossPreset,
+    pub weights: LossWeights,
+    pub hard_pixel_mining: HardPixelMining,
+    pub photometric: PhotometricConfig,
+    /// weight of each horizon, in the order of `data.horizons`; empty = 1 for all
+    pub horizon_weights: Vec<f64>,
+    /// how the centre MSE and offset L1 are averaged (the paper says only "MSE" / "L1")
+    pub instance_reduction: InstanceReduction,
+    /// which frames the photometric and smoothness terms compare
+    pub photometric_images: PhotometricImages,
+}
+
+/// Averaging of the centre and offset losses.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InstanceReduction {
+    /// Panoptic-DeepLab: `Σ w·ℓ / Σ w` with the `center_weights` / `offset_weights` masks
+    #[default]
+    Weighted,
+    /// CoDEPS: plain mean over every pixel (weight maps ignored; offsets regressed to 0 off things)
+    Mean,
+}
+
+/// Frames of the photometric loss.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PhotometricImages {
+    /// Monodepth2: the un-jittered frames (`color`); the networks see the jittered ones
+    #[default]
+    Clean,
+    /// CoDEPS: the colour-jittered frames the networks see
+    Augmented,
+}
+
+/// Named loss terms of one batch and their weighted total (the value back-propagated): what a
+/// task's step returns to the trainer.
+pub struct Losses {
+    pub total: Tensor,
+    /// e.g. `loss_photo`, `loss_smooth`, `loss_sem`, `loss_center`, `loss_offset`
+    pub terms: Vec<(String, Tensor)>,
+}
+
 /// A named balance of the loss terms (`loss.preset`). The paper gives λ_center = 10 and
 /// λ_offset = 0.1 on top of Panoptic-DeepLab's weighted means; its two sources balance
 /// differently, and each is a plausible reading:
@@ -95,7 +144,8 @@ impl Default for LossWeights {
     }
 }
 
-/// The unweighted loss terms of one horizon, named as they are logged (STYLE §2.7).
+/// The unweighted loss terms of one horizon, named as they are logged in `metrics.jsonl`
+/// (docs/formats.md).
 #[derive(Debug)]
 pub struct LossTerms {
     pub loss_photo: Tensor,

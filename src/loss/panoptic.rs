@@ -3,8 +3,8 @@
 //! (`DeepLabCE`: per-pixel CE × semantic weights, top-k over all B·H·W pixels, void included with
 //! loss 0) and `segmentation/model/meta_arch/panoptic_deeplab.py` (`loss`: centre/offset losses
 //! weighted per pixel, divided by the weight sum); CoDEPS @ 555c306 `algos/semantic_seg.py`,
-//! `algos/instance_seg.py` (same top-k CE; plain means without weights); reference
-//! codeps_panopticdeeplab.md §4.3–4.4 and gotchas 1–2.
+//! `algos/instance_seg.py` (same top-k CE; plain means without weights); see
+//! docs/decoders.md, "Loss choices".
 use anyhow::{ensure, Context, Result};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Reduction, Tensor};

@@ -1,10 +1,10 @@
 //! Self-supervised photometric loss (paper §IV "Training Loss": L_pe = λ_pr·L_pr + λ_sm·L_sm,
 //! "the standard unsupervised methodology based on photometric error"), as Monodepth2 computes it:
 //! nianticlabs/monodepth2 @ b676244 `layers.py` (`SSIM`, `BackprojectDepth`, `Project3D`) and
-//! `trainer.py` (`generate_images_pred`, `compute_reprojection_loss`, `compute_losses`);
-//! reference swin_monodepth2.md §5.5–5.6 and gotchas 14–17. As there, the images compared are
-//! the un-jittered frames (`Batch::clean`, MD2's `color`), the networks see the jittered ones
-//! (`color_aug`), and the smoothness images are antialiased resizes of the target.
+//! `trainer.py` (`generate_images_pred`, `compute_reprojection_loss`, `compute_losses`). As in
+//! Monodepth2, the images compared are the un-jittered frames (`Batch::clean`, MD2's `color`), the
+//! networks see the jittered ones (`color_aug`), and the smoothness images are antialiased resizes
+//! of the target.
 //!
 //! Choices (docs/decoders.md): `grid_sample` with `padding_mode="border"` and
 //! **align_corners=True**, which is what Monodepth2's `(W−1)`/`(H−1)` normalisation was written

@@ -1,6 +1,6 @@
 //! Edge-aware disparity smoothness: nianticlabs/monodepth2 @ b676244 `layers.py`
 //! (`get_smooth_loss`) and `trainer.py` (`compute_losses`: mean-normalised disparity, weight
-//! `disparity_smoothness / 2^s`); reference swin_monodepth2.md §5.6.
+//! `disparity_smoothness / 2^s`).
 use anyhow::{ensure, Result};
 use tch::Tensor;
 

@@ -1,7 +1,7 @@
 //! Depth metrics as Monodepth2 `compute_errors` (nianticlabs/monodepth2 `evaluate_depth.py`,
-//! b676244; reference/metrics_datasets.md §4; SPEC §5).
+//! b676244; definitions: docs/metrics.md, "Depth metrics").
 //!
-//! Per image, over the pixels with GT depth in [min_depth, max_depth] (SPEC §5: a closed range;
+//! Per image, over the pixels with GT depth in [min_depth, max_depth] (a closed range;
 //! Monodepth2 writes strict inequalities, see docs/metrics.md): optional median scaling
 //! `p *= median(g) / median(p)` (numpy median: the mean of the two middle values), prediction
 //! clamped to [min_depth, max_depth], then abs_rel, sq_rel, rmse, rmse_log, a1..a3

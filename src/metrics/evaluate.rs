@@ -3,9 +3,10 @@
 //! (the Δ = 0 prediction copied to every horizon: the paper's "Last seen frame" row).
 use super::depth::DepthConfig;
 use super::forecast::{ForecastMetrics, ForecastReport, MetricsConfig};
-use super::postprocess::{panoptic_fusion, PanopticPrediction, PostProcessConfig};
+use super::postprocess::{panoptic_fusion, PanopticPrediction};
 use super::score::write_frame_pngs;
 use crate::config::Config;
+use crate::config::PostProcessConfig;
 use crate::data::batch::collate;
 use crate::data::labels::LabelSet;
 use crate::data::loader::{Loader, LoaderState};
@@ -25,9 +26,10 @@ pub struct EvalOptions {
     pub depth: DepthConfig,
     /// evaluate at most this many samples; 0 = the whole split
     pub max_samples: usize,
-    /// write every scored frame as SPEC §5 PNGs: `DIR/gt/t+Δ/<stem>_{panoptic,depth}.png` and
-    /// `DIR/pred/t+Δ/...` (the model's post-processed forecast, un-scaled depth), so that
-    /// `pdcast score --gt DIR/gt --pred DIR/pred` re-scores them
+    /// write every scored frame as the PNGs of docs/formats.md:
+    /// `DIR/gt/t+Δ/<stem>_{panoptic,depth}.png` and `DIR/pred/t+Δ/...` (the model's
+    /// post-processed forecast, un-scaled depth), so that `pdcast score --gt DIR/gt --pred
+    /// DIR/pred` re-scores them
     pub save: Option<PathBuf>,
 }
 

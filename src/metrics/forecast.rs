@@ -3,7 +3,7 @@
 //!
 //! [`ForecastMetrics::update`] takes one batch of one horizon (GT and predicted panoptic maps and
 //! depths) and only accumulates sufficient statistics; [`ForecastMetrics::compute`] gives the
-//! numbers ([`ForecastReport`]), which serialise to the SPEC §5 `metrics.json` keys.
+//! numbers ([`ForecastReport`]), which serialise to the `metrics.json` keys of docs/formats.md.
 use super::depth::{image_errors, median_scaled, DepthAccumulator, DepthConfig, DepthErrors};
 use super::pdcq::{depth_levels, PdcqAccumulator, PdcqResult, PDCQ_THRESHOLDS};
 use super::pq::{pair_counts, PairCounts, PqResult, PqSummary};
@@ -280,7 +280,7 @@ impl ForecastReport {
         m
     }
 
-    /// `metrics.json` (SPEC §5 keys): `pdcq` (mean over horizons), `pdcq_sum`, `horizons` →
+    /// `metrics.json` (docs/formats.md keys): `pdcq` (mean over horizons), `pdcq_sum`, `horizons` →
     /// `"t+Δ"` → {pdcq, pdcq_u, pq, sq, rq, *_things, *_stuff, depth, …}, `per_class`, `frames`,
     /// `label_set`, `protocol`. PQ-family numbers are in percent, as in the paper's tables.
     pub fn to_json(&self) -> Value {

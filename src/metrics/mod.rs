@@ -14,6 +14,6 @@ pub use depth::{DepthAccumulator, DepthConfig, DepthErrors};
 pub use evaluate::{evaluate, EvalOptions, EvalOutcome};
 pub use forecast::{ForecastMetrics, ForecastReport, HorizonReport, MetricsConfig};
 pub use pdcq::{PdcqAccumulator, PDCQ_THRESHOLDS};
-pub use postprocess::{panoptic_fusion, PanopticPrediction, PostProcessConfig};
+pub use postprocess::{panoptic_fusion, PanopticPrediction};
 pub use pq::{PqResult, PqStats};
 pub use score::{score_dirs, ScoreOptions};

@@ -1,5 +1,5 @@
-//! PDC-Q, the paper's panoptic-depth forecasting quality (seed paper §III, Eq. 1–2; SPEC §5,
-//! normative; reference/metrics_datasets.md §3.1).
+//! PDC-Q, the paper's panoptic-depth forecasting quality (paper §III, Eq. 1–2; definition:
+//! docs/metrics.md, "PDC-Q").
 //!
 //! For a horizon Δ and a threshold u: every predicted pixel with GT depth > 0 and
 //! `|d̂ − d| / d > u` (strict) becomes void, then PQ is computed as in [`super::pq`] over the frames

@@ -3,7 +3,7 @@
 //! Sources: CoDEPS `misc/post_processing_panoptic.py` / `algos/instance_seg.py panoptic_fusion`
 //! (robot-learning-freiburg/CoDEPS), Panoptic-DeepLab
 //! `segmentation/model/post_processing/instance_post_processing.py` (bowenc0221/panoptic-deeplab);
-//! reference/codeps_panopticdeeplab.md §7.
+//! decisions: docs/metrics.md, "Post-processing".
 //!
 //! 1. centres: values ≤ threshold become −1; NMS keeps values equal to their k×k max-pool
 //!    (plateaus survive); candidates are values > 0; with ≥ top_k candidates only values strictly
@@ -14,66 +14,13 @@
 //! 3. merge: an instance's class is the majority vote of the semantic labels under it (smallest
 //!    class on ties); per class, instances are numbered 1, 2, … in instance-id order; stuff pixels
 //!    get `class*1000` when their class covers ≥ stuff_area pixels of the image; everything else
-//!    (thing pixels without a centre, small stuff) is void 32000 (SPEC §5; CoDEPS writes −1).
+//!    (thing pixels without a centre, small stuff) is void 32000 (CoDEPS writes −1; see
+//!    docs/formats.md).
 //!
 //! Batched over B and written in tensor ops only.
+pub use crate::config::PostProcessConfig;
 use crate::data::labels::{LabelSet, LABEL_DIVISOR, VOID_PANOPTIC};
-use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
-
-/// Post-processing parameters (CoDEPS `panoptic_fusion` defaults); the `postprocess:` config
-/// section, used by validation, the TensorBoard pictures, `eval` and `predict`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PostProcessConfig {
-    /// centre score threshold; Panoptic-DeepLab 0.1
-    pub center_threshold: f64,
-    /// NMS max-pool kernel; 7
-    pub nms_kernel: i64,
-    /// most centres kept per image; 200
-    pub top_k: i64,
-    /// stuff segments smaller than this many pixels become void; CoDEPS 0 (Panoptic-DeepLab 2048)
-    pub stuff_area: i64,
-}
-
-impl PostProcessConfig {
-    /// Ranges the fusion relies on (an even NMS kernel would shift the pooled map).
-    pub fn validate(&self) -> anyhow::Result<()> {
-        if self.nms_kernel < 1 || self.nms_kernel % 2 == 0 {
-            anyhow::bail!(
-                "key `postprocess.nms_kernel`: must be odd and >= 1 (got {})",
-                self.nms_kernel
-            );
-        }
-        if self.top_k < 1 {
-            anyhow::bail!("key `postprocess.top_k`: must be >= 1 (got {})", self.top_k);
-        }
-        if !(0.0..1.0).contains(&self.center_threshold) {
-            anyhow::bail!(
-                "key `postprocess.center_threshold`: must lie in [0, 1) (got {})",
-                self.center_threshold
-            );
-        }
-        if self.stuff_area < 0 {
-            anyhow::bail!(
-                "key `postprocess.stuff_area`: must be >= 0 (got {})",
-                self.stuff_area
-            );
-        }
-        Ok(())
-    }
-}
-
-impl Default for PostProcessConfig {
-    fn default() -> Self {
-        Self {
-            center_threshold: 0.1,
-            nms_kernel: 7,
-            top_k: 200,
-            stuff_area: 0,
-        }
-    }
-}
 
 /// Result of [`panoptic_fusion`].
 #[derive(Debug)]

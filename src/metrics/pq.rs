@@ -2,7 +2,7 @@
 //!
 //! Source: cocodataset/panopticapi `panopticapi/evaluation.py` (`pq_compute_single_core`,
 //! `PQStat.pq_average`); cityscapesScripts `evalPanopticSemanticLabeling.py` is the same
-//! algorithm (reference/metrics_datasets.md §1.2–1.3; SPEC §5).
+//! algorithm (decisions: docs/metrics.md, "PQ (panopticapi variant)").
 //!
 //! Per image: a segment is the set of pixels sharing one id. Ids whose class is not in the label
 //! set are void ([`VOID_PANOPTIC`]). A GT id `c*1000` of a thing class `c` is that class's crowd

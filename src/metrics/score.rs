@@ -1,8 +1,8 @@
-//! The model-free scorer of `pdcast score` (SPEC §4–5): GT and prediction PNG folders laid out as
-//! `DIR/t+Δ/<stem>_panoptic.png` (16-bit, class·1000+instance, void 32000) and
-//! `DIR/t+Δ/<stem>_depth.png` (16-bit, metres·256, 0 = none). Every horizon folder in GT is
-//! scored; a missing prediction, a size mismatch or a PNG that is not 16-bit grey is an error
-//! naming the file. Frames are decoded and measured on a thread pool; the statistics are
+//! The model-free scorer of `pdcast score` (docs/formats.md, "`pdcast score` folders"): GT and
+//! prediction PNG folders laid out as `DIR/t+Δ/<stem>_panoptic.png` (16-bit, class·1000+instance,
+//! void 32000) and `DIR/t+Δ/<stem>_depth.png` (16-bit, metres·256, 0 = none). Every horizon folder
+//! in GT is scored; a missing prediction, a size mismatch or a PNG that is not 16-bit grey is an
+//! error naming the file. Frames are decoded and measured on a thread pool; the statistics are
 //! accumulated in file order, so the numbers do not depend on the number of threads.
 use super::forecast::{batch_stats, BatchStats, ForecastMetrics, ForecastReport, MetricsConfig};
 use crate::data::io::{read_gray16, Plane};
@@ -50,7 +50,7 @@ pub fn horizon_dirs(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
     }
     ensure!(
         !out.is_empty(),
-        "{}: no horizon folder `t+Δ` (SPEC §5 layout GT/t+Δ/<stem>_panoptic.png)",
+        "{}: no horizon folder `t+Δ` (docs/formats.md layout GT/t+Δ/<stem>_panoptic.png)",
         dir.display()
     );
     Ok(out)
@@ -281,8 +281,8 @@ pub fn encode_rgb8(h: usize, w: usize, rgb: &[u8]) -> Result<Vec<u8>> {
     Ok(out.into_inner())
 }
 
-/// Write one frame as the SPEC §5 pair `dir/<stem>_panoptic.png` and `dir/<stem>_depth.png`
-/// (atomically); `panoptic` and `depth` are `[H, W]`.
+/// Write one frame as the pair `dir/<stem>_panoptic.png` and `dir/<stem>_depth.png` of
+/// docs/formats.md (atomically); `panoptic` and `depth` are `[H, W]`.
 pub fn write_frame_pngs(
     dir: &Path,
     stem: &str,
@@ -302,8 +302,9 @@ pub fn write_frame_pngs(
     )
 }
 
-/// SPEC §5 encodings of one frame: panoptic `[H, W]` ids -> u16 (void and out-of-range ids 32000),
-/// depth `[H, W]` metres -> round(d·256) clamped to 1..65535 (0 only where the depth is 0).
+/// The encodings of one frame (docs/formats.md): panoptic `[H, W]` ids -> u16 (void and
+/// out-of-range ids 32000), depth `[H, W]` metres -> round(d·256) clamped to 1..65535 (0 only
+/// where the depth is 0).
 pub fn spec_encodings(
     panoptic: &Tensor,
     depth: &Tensor,

@@ -10,7 +10,7 @@ use crate::model::layers::conv;
 use tch::nn::{self, Module};
 use tch::Tensor;
 
-/// Channels of CoDEPS's ResNet-101 features, strides 2..32 (codeps_panopticdeeplab.md §2.1).
+/// Channels of CoDEPS's ResNet-101 features, strides 2..32 (CoDEPS `ResnetEncoder.num_ch_enc`).
 pub const CODEPS_CHANNELS: [i64; 5] = [64, 256, 512, 1024, 2048];
 
 #[derive(Debug)]

@@ -10,11 +10,14 @@ use crate::model::swin::SwinConfig;
 use crate::model::temporal::TemporalConfig;
 use serde::{Deserialize, Serialize};
 
+/// Models a config may name (docs/architecture.md, docs/baselines.md).
+pub const MODELS: &[&str] = &["pdcast", "codeps_plus", "depth_ps_plus", "oracle"];
+
 /// Which network a run trains and how it is built.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelConfig {
-    /// `pdcast`, `codeps_plus`, `depth_ps_plus` or `oracle` (SPEC §1)
+    /// `pdcast`, `codeps_plus`, `depth_ps_plus` or `oracle` (docs/architecture.md)
     pub name: String,
     /// Swin encoder; default Swin-T (`swin_tiny_patch4_window7_224`), dense mode
     pub encoder: SwinConfig,
@@ -36,7 +39,7 @@ pub struct ModelConfig {
     /// [Depth + PS](+) only: which branches a run trains (default `both`)
     pub depth_ps_plus: DepthPsPlusConfig,
     /// PoseNet's input normalisation: `monodepth2` (default) or `imagenet` (CoDEPS pose weights)
-    pub pose_input: crate::model::task::PoseInput,
+    pub pose_input: crate::model::pose::PoseInput,
 }
 
 impl Default for ModelConfig {
@@ -75,7 +78,7 @@ impl ModelConfig {
     pub fn validate(&self, data: &crate::data::config::DataConfig) -> anyhow::Result<()> {
         use anyhow::{bail, Context};
         // Unknown names are the registry's to reject (the engine also trains tasks of its own).
-        if !crate::model::registry::MODELS.contains(&self.name.as_str()) {
+        if !MODELS.contains(&self.name.as_str()) {
             return Ok(());
         }
         if self.name == "codeps_plus" {

@@ -4,7 +4,7 @@
 //! (`disp_to_depth`), and its CoDEPS twin robot-learning-freiburg/CoDEPS @ 555c306
 //! `models/depth_head.py` (`DepthHead`), whose pretrained weights PDCast starts from.
 //!
-//! The two differ only in padding and names (reference codeps_panopticdeeplab.md §2.2, §3.2):
+//! The two differ only in padding and names (see docs/decoders.md):
 //!
 //! | layout       | upconv (i, j)                     | dispconv s              | upconv padding |
 //! |--------------|-----------------------------------|-------------------------|----------------|
@@ -255,7 +255,7 @@ mod tests {
         assert_eq!(get("upconvs_1.1.0.weight"), Some(vec![32, 96, 3, 3]));
         assert_eq!(get("dispconvs.3.1.weight"), Some(vec![1, 128, 3, 3]));
         let n: i64 = v.iter().map(|(_, s)| s.iter().product::<i64>()).sum();
-        assert_eq!(n, 9_014_100); // reference §3.2
+        assert_eq!(n, 9_014_100); // CoDEPS `DepthHead` over ResNet-101 features
     }
 
     #[test]

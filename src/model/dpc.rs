@@ -2,14 +2,15 @@
 //! of PDCast's temporal module (paper §III-A, Fig. 3b).
 //!
 //! DeepSceneSeg/EfficientPS @ e1c92c3 `mmdet/models/mask_heads/efficientps_semantic_head.py`
-//! `DPC` (facts: `../shared/reference/dpc.md` §1–6, §8): five 3×3 depthwise-separable units with
+//! `DPC` (`__init__`, `forward`): five 3×3 depthwise-separable units with
 //! dilations (1,6), (1,1), (6,21), (18,15), (6,3) in module order; unit 0 reads the input, units
 //! 1–3 read unit 0, unit 4 reads unit 3; concat [u0, u1, u2, u3, u4]; 1×1 projection. Every conv is
 //! bias-free and followed by BN + leaky ReLU(0.01) (EfficientPS's InPlace-ABN; here plain BN,
 //! since no pretrained DPC weights are imported, see docs/architecture.md). Zero padding equal to
 //! the dilation per axis keeps the spatial size.
 //!
-//! Widths follow the APSNet pattern (reference §7–8): unit 0 maps `in -> branch`, the others
+//! Widths follow the APSNet pattern (robot-learning-freiburg/APSNet @ 46f95ea `DPC` in
+//! `mmdet/models/mask_heads/new_semantic_head_depth.py`): unit 0 maps `in -> branch`, the others
 //! `branch -> branch`, the projection `5·branch -> out`. Names as EfficientPS:
 //! `convs.{i}.{depthwise_conv,pointwise_conv}.{conv,bn}`, `conv.{conv,bn}`.
 use crate::model::layers::batch_norm2d;
@@ -180,7 +181,8 @@ mod tests {
     /// Each unit's exact 2-D reach from an impulse: with all-positive weights a unit's output is
     /// non-zero exactly on the Minkowski sum of the 3×3 dilated tap sets along its input chain,
     /// so a transposed (h, w) dilation or a unit reading the wrong input changes the set. The
-    /// expected sets are written out from dpc.md (not derived from `DILATIONS` / `INPUTS`).
+    /// expected sets are written out from EfficientPS's `DPC` (not derived from `DILATIONS` /
+    /// `INPUTS`).
     #[test]
     fn each_unit_reaches_exactly_its_dilated_taps() {
         let vs = nn::VarStore::new(Device::Cpu);

@@ -9,11 +9,23 @@
 //! CoDEPS `backbone_pose_sflow.*`), the decoder Monodepth2's `net.{0..3}` at `decoder.net.*`
 //! (Monodepth2 `pose.pth`, CoDEPS `pose_head.*`). net.0 = squeeze 1×1, net.1/net.2 = 3×3
 //! (zero padding), net.3 = 1×1 to 6·frames.
+use serde::{Deserialize, Serialize};
 use tch::nn;
 use tch::Tensor;
 
 use super::layers::conv;
 use super::resnet::{ResNet, ResNetDepth};
+
+/// Input normalisation of PoseNet's ResNet-18, which must match the weights it starts from.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseInput {
+    /// Monodepth2: `(x − 0.45) / 0.225`
+    #[default]
+    Monodepth2,
+    /// ImageNet mean/std, as CoDEPS feeds its pose network (`convert_weights.py codeps --only pose`)
+    Imagenet,
+}
 
 /// Monodepth2 `PoseDecoder(num_ch_enc, num_input_features, num_frames_to_predict_for)`.
 #[derive(Debug)]
@@ -104,7 +116,7 @@ impl PoseNet {
     /// Monodepth2 `predict_poses` for one source frame: the transform T_{0→s} `[B, 4, 4]` that
     /// maps target-camera points into the source camera. A source before the target
     /// (`source_is_past`) is fed as `[source, target]` and the transform inverted; a later one as
-    /// `[target, source]`. Only the first predicted 6-vector is used (reference gotcha 21).
+    /// `[target, source]`. Only the first predicted 6-vector is used (`axisangle[:, 0]`).
     ///
     /// # Shapes
     /// `target`, `source`: `[B, 3, H, W]` → `[B, 4, 4]`

@@ -4,6 +4,7 @@ use crate::config::Config;
 use crate::data::pipeline::{build_shared, Role};
 use crate::device;
 use crate::model::codeps_plus::CodepsPlus;
+use crate::model::config::MODELS;
 use crate::model::depth_ps_plus::DepthPsPlus;
 use crate::model::oracle::Oracle;
 use crate::model::pdcast::Pdcast;
@@ -15,9 +16,6 @@ use crate::weights::load_strict_prefixed;
 use anyhow::{bail, Context, Result};
 use std::path::Path;
 use tch::nn;
-
-/// Models a config may name; SPEC §1.
-pub const MODELS: &[&str] = &["pdcast", "codeps_plus", "depth_ps_plus", "oracle"];
 
 fn check_name(cfg: &Config) -> Result<&str> {
     let name = cfg.model.name.as_str();

@@ -1,5 +1,6 @@
 //! The training objective shared by every forecasting model (PDCast, [Depth + PS](+), CoDEPS(+),
-//! Oracle): batch -> forward -> per-horizon losses (paper §IV), behind the engine's `Task` trait.
+//! Oracle): batch -> forward -> per-horizon losses (paper §IV); the engine's `Task` trait for it
+//! is in `train/forecast.rs`.
 //!
 //! For every horizon Δ with weight w_Δ: photometric + smoothness on the disparities of t+Δ with
 //! the neighbouring frames t+Δ±1 as sources and PoseNet poses, bootstrapped CE, centre MSE and
@@ -7,61 +8,18 @@
 //! `Σ_Δ w_Δ · (λ_pr·L_pr + λ_sm·L_sm + λ_sem·L_sem + 10·L_center + 0.1·L_offset)`; the logged
 //! terms are the unweighted `Σ_Δ w_Δ · L` of each kind.
 use crate::config::Config;
-use crate::data::batch::{collate, Batch};
+use crate::data::batch::Batch;
 use crate::data::labels::LabelSet;
-use crate::data::sample::Sample;
 use crate::loss::{
     bootstrapped_cross_entropy, center_loss, multiscale_photometric_loss_grouped, offset_loss,
-    supervised_depth_loss, HardPixelMining, LossWeights, PhotometricConfig, PhotometricInputs,
+    supervised_depth_loss, InstanceReduction, LossConfig, Losses, PhotometricImages,
+    PhotometricInputs,
 };
 use crate::model::depth_decoder::disp_to_depth;
-use crate::model::pose::{transformation_from_parameters, PoseNet};
-use crate::train::{Losses, StepOutput, Task};
+use crate::model::pose::{transformation_from_parameters, PoseInput, PoseNet};
 use anyhow::{bail, Result};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::{nn, Device, Kind, Tensor};
-
-/// The `loss:` section of a run config.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
-#[serde(default, deny_unknown_fields)]
-pub struct LossConfig {
-    /// where the unset `weights`, `instance_reduction` and `photometric_images` come from:
-    /// `paper` (default), `codeps` or `panoptic_deeplab` (`crate::loss::LossPreset`); keys set
-    /// in the config win over the preset
-    pub preset: crate::loss::LossPreset,
-    pub weights: LossWeights,
-    pub hard_pixel_mining: HardPixelMining,
-    pub photometric: PhotometricConfig,
-    /// weight of each horizon, in the order of `data.horizons`; empty = 1 for all
-    pub horizon_weights: Vec<f64>,
-    /// how the centre MSE and offset L1 are averaged (the paper says only "MSE" / "L1")
-    pub instance_reduction: InstanceReduction,
-    /// which frames the photometric and smoothness terms compare
-    pub photometric_images: PhotometricImages,
-}
-
-/// Averaging of the centre and offset losses.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum InstanceReduction {
-    /// Panoptic-DeepLab: `Σ w·ℓ / Σ w` with the `center_weights` / `offset_weights` masks
-    #[default]
-    Weighted,
-    /// CoDEPS: plain mean over every pixel (weight maps ignored; offsets regressed to 0 off things)
-    Mean,
-}
-
-/// Frames of the photometric loss.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum PhotometricImages {
-    /// Monodepth2: the un-jittered frames (`color`); the networks see the jittered ones
-    #[default]
-    Clean,
-    /// CoDEPS: the colour-jittered frames the networks see
-    Augmented,
-}
 
 /// What a model predicts for one horizon, at the input resolution unless noted.
 #[derive(Debug)]
@@ -195,18 +153,8 @@ pub struct ForecastTask {
     pub horizons: Vec<i64>,
     pub labels: LabelSet,
     pub pose_input: PoseInput,
-    pub post: crate::metrics::postprocess::PostProcessConfig,
-}
-
-/// Input normalisation of PoseNet's ResNet-18, which must match the weights it starts from.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum PoseInput {
-    /// Monodepth2: `(x − 0.45) / 0.225`
-    #[default]
-    Monodepth2,
-    /// ImageNet mean/std, as CoDEPS feeds its pose network (`convert_weights.py codeps --only pose`)
-    Imagenet,
+    /// post-processing of the training pictures
+    pub post: crate::config::PostProcessConfig,
 }
 
 /// A term accumulated over horizons.
@@ -465,53 +413,5 @@ impl ForecastTask {
             total: total.get(dev),
             terms,
         })
-    }
-}
-
-impl Task for ForecastTask {
-    type Sample = Sample;
-
-    /// PDC-Q (mean and per horizon), PQ and RMSE on the first `train.val_samples` of the val
-    /// split, post-processed as `pdcast eval` does (median scaling unless depth is supervised).
-    fn validate(&self, cfg: &Config) -> Result<Vec<(String, f64)>> {
-        use crate::metrics::depth::DepthConfig;
-        use crate::metrics::evaluate::{evaluate, EvalOptions};
-        let depth = DepthConfig {
-            median_scaling: !cfg.loss.weights.supervised_depth_on(),
-            ..Default::default()
-        };
-        let opts = EvalOptions {
-            save: None,
-            post: cfg.postprocess,
-            depth,
-            max_samples: cfg.train.val_samples,
-        };
-        let out = evaluate(cfg, self, &opts)?;
-        let mut v: Vec<(String, f64)> = out.model.scalars().into_iter().collect();
-        if let Some(m) = out.model.pdcq_mean() {
-            v.insert(0, ("pdcq".to_string(), 100.0 * m)); // percent, like the per-horizon scalars
-        }
-        Ok(v)
-    }
-
-    fn var_store(&self) -> &nn::VarStore {
-        &self.vs
-    }
-
-    fn step(&self, samples: Vec<Sample>, train: bool, want_pictures: bool) -> Result<StepOutput> {
-        let batch = collate(&samples, self.vs.device())?;
-        let (losses, out) = self.losses(&batch, train)?;
-        let pictures = if want_pictures {
-            crate::viz::training_pictures(
-                &batch,
-                &out,
-                self.labels,
-                self.model.depth_range(),
-                &self.post,
-            )?
-        } else {
-            vec![]
-        };
-        Ok(StepOutput { losses, pictures })
     }
 }

@@ -23,7 +23,8 @@ pub struct TemporalConfig {
     /// Swin blocks of the temporal stage (paper: "a Swin Transformer block"; 2 = one W-MSA +
     /// SW-MSA pair, Swin paper Fig. 3b)
     pub depth: usize,
-    /// DPC branch width as a multiple of the scale's channels C_s (APSNet pattern, dpc.md §8)
+    /// DPC branch width as a multiple of the scale's channels C_s (APSNet pattern, see
+    /// docs/architecture.md)
     pub dpc_branch_mult: f64,
 }
 

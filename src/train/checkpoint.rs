@@ -1,4 +1,4 @@
-//! Checkpoints (SPEC §7): one self-contained safetensors file per saved step.
+//! Checkpoints (docs/formats.md): one self-contained safetensors file per saved step.
 //!
 //! `checkpoints/<run>/step-<00000123>.safetensors` holds the model variables (`model.<name>`),
 //! the optimiser moments (`optim.exp_avg.<name>`, `optim.exp_avg_sq.<name>`) and, in its

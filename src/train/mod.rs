@@ -1,5 +1,6 @@
 //! The training engine: optimisers, schedules, checkpoints, logging and the one training loop.
 pub mod checkpoint;
+mod forecast;
 pub mod log;
 pub mod optim;
 pub mod schedule;

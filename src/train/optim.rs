@@ -1,6 +1,7 @@
 //! Adam and AdamW written on tch tensors, with their state exportable for exact resume.
 //!
-//! tch's optimisers cannot export their moments (rust_ecosystem.md §1.5), so the update is
+//! tch's optimisers cannot export their moments (`COptimizer` has no state getter in
+//! torch-sys `libtch/torch_api.h`), so the update is
 //! written here, following PyTorch's single-tensor `torch.optim.Adam`/`AdamW` path exactly
 //! (`exp_avg.lerp_`, `exp_avg_sq.mul_().addcmul_()`, `denom = sqrt(v)/sqrt(bc2) + eps`,
 //! `addcdiv_(-lr/bc1)`). State is created lazily on a parameter's first step with a gradient and

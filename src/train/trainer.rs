@@ -20,12 +20,7 @@ use std::sync::Arc;
 use std::time::Instant;
 use tch::{nn::VarStore, Tensor};
 
-/// Named loss terms of one batch and their weighted total (the value back-propagated).
-pub struct Losses {
-    pub total: Tensor,
-    /// e.g. `loss_photo`, `loss_smooth`, `loss_sem`, `loss_center`, `loss_offset`
-    pub terms: Vec<(String, Tensor)>,
-}
+pub use crate::loss::Losses;
 
 /// What a task returns for one batch.
 pub struct StepOutput {

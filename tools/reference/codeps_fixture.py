@@ -2,14 +2,14 @@
 """A fabricated CoDEPS checkpoint and reference outputs for tests/convert_codeps.rs.
 
 The checkpoint follows the layout CoDEPS's ``save_checkpoint`` writes
-(robot-learning-freiburg/CoDEPS @ 555c306 ``io_utils/io_utils.py``, ``scripts/train_codeps.py``;
-../shared/reference/codeps_panopticdeeplab.md §3.1-3.2): a dict with ``config`` (YAML text),
-``state_dict`` = {``backbone_po_depth``, ``backbone_pose_sflow``, ``depth_head``, ``pose_head``,
-``flow_head`` (None), ``semantic_head``, ``instance_head`` (with the pretraining thing-mask head):
-per-module state dicts with ``num_batches_tracked``, plus training extras (``optimizer``,
-``scheduler``, ``torch_rng``, ``numpy_rng``, meters)} and ``training_meta``. Tensors are random;
-the modules are the PyTorch references of tools/reference/heads.py and torchvision ResNets, BN
-statistics calibrated as in tools/reference/resnet.py so that activations stay O(1).
+(robot-learning-freiburg/CoDEPS @ 555c306 ``io_utils/io_utils.py``, ``scripts/train_codeps.py``): a
+dict with ``config`` (YAML text), ``state_dict`` = {``backbone_po_depth``, ``backbone_pose_sflow``,
+``depth_head``, ``pose_head``, ``flow_head`` (None), ``semantic_head``, ``instance_head`` (with the
+pretraining thing-mask head): per-module state dicts with ``num_batches_tracked``, plus training
+extras (``optimizer``, ``scheduler``, ``torch_rng``, ``numpy_rng``, meters)} and ``training_meta``.
+Tensors are random; the modules are the PyTorch references of tools/reference/heads.py and
+torchvision ResNets, BN statistics calibrated as in tools/reference/resnet.py so that activations
+stay O(1).
 
     python tools/reference/codeps_fixture.py --out DIR [--seed 0]
 

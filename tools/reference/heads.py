@@ -1,8 +1,7 @@
 #!/usr/bin/env python3
 """Reference tensors for tests/parity_heads.rs: the decoders, written here in PyTorch from the
-reference documents (../shared/reference/swin_monodepth2.md §5.2-5.5,
-../shared/reference/codeps_panopticdeeplab.md §2.2-2.5, §3.2), independently of the Rust code
-and not copied from upstream:
+upstream module definitions listed below (names and shapes: docs/decoders.md), independently of
+the Rust code and not copied from upstream:
 
   Monodepth2 ``DepthDecoder`` (nianticlabs/monodepth2 @ b676244 ``networks/depth_decoder.py``),
   CoDEPS ``DepthHead`` / ``SemanticHead`` / ``InstanceHead`` / ``PoseHead``
@@ -232,7 +231,7 @@ class PoseDecoder(nn.Module):
 
 
 def rot_from_axisangle(v):
-    """Rodrigues, v [B,1,3] -> [B,4,4] (swin_monodepth2.md §5.5)."""
+    """Rodrigues, v [B,1,3] -> [B,4,4] (Monodepth2 ``layers.rot_from_axisangle``)."""
     angle = torch.norm(v, 2, 2, True)
     axis = v / (angle + 1e-7)
     ca, sa = torch.cos(angle), torch.sin(angle)

@@ -1,9 +1,8 @@
 #!/usr/bin/env python3
 """Reference values for tests/parity_losses.rs: the training losses written here in PyTorch from
-the formulas in ../shared/reference/swin_monodepth2.md §5.5-5.6 (Monodepth2,
-nianticlabs/monodepth2 @ b676244 ``layers.py``, ``trainer.py``) and
-../shared/reference/codeps_panopticdeeplab.md §4.3-4.4 (Panoptic-DeepLab
-bowenc0221/panoptic-deeplab @ cf8e20b ``DeepLabCE`` and centre/offset losses; CoDEPS @ 555c306),
+the formulas of Monodepth2 (nianticlabs/monodepth2 @ b676244 ``layers.py``, ``trainer.py``) and
+Panoptic-DeepLab (bowenc0221/panoptic-deeplab @ cf8e20b ``DeepLabCE`` and centre/offset losses;
+CoDEPS @ 555c306 ``algos/semantic_seg.py``, ``algos/instance_seg.py``),
 independently of the Rust code and not copied from upstream.
 
     python tools/reference/losses.py --out DIR [--seed 0]

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Independent numpy reference of pdcast's evaluation metrics, for tests/parity_metrics.rs.
 
-Written from SPEC §5 and reference/metrics_datasets.md §1-4 (panopticapi
+Written from docs/metrics.md and the upstream code (panopticapi
 `panopticapi/evaluation.py` semantics for PQ; ViP-DeepLab `eval_dvpq.py`-style depth masking for
 PDC-Q; Monodepth2 `evaluate_depth.py` `compute_errors`), not from the Rust code.
 
@@ -12,7 +12,7 @@ writes a seeded random case in the `pdcast score` layout (DIR/gt/t+D/<stem>_{pan
 and DIR/pred/...) and DIR/expected.json with the numbers pdcast must reproduce (PQ family in
 percent, depth errors in metres). `fusion` writes random Panoptic-DeepLab head outputs
 (`semantic`, `center`, `offset`) and the panoptic map the CoDEPS / Panoptic-DeepLab fusion makes
-of them (`expected`; codeps_panopticdeeplab.md §7, void 32000), computed here in numpy.
+of them (`expected`; CoDEPS `panoptic_fusion`, void 32000), computed here in numpy.
 """
 import argparse
 import json

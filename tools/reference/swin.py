@@ -15,7 +15,7 @@ them shows), saved as
 and reference outputs:
   official: timm ``forward_intermediates`` at 224x224 (raw NCHW stage outputs), N=2
   dense:    a pad-then-roll implementation of the Swin-Transformer-Semantic-Segmentation
-            @ 87e6f905 backbone written below from ../shared/reference/swin_monodepth2.md §2, §8
+            @ 87e6f905 backbone (``mmseg/models/backbones/swin_transformer.py``) written below
             (functional, independent of the Rust code), at 192x704 (N=2) and 102x150 (N=1:
             image padding, odd patch merging, a stage smaller than the window); outputs after
             norm0..3 with weight 1 / bias 0 (``stage*``) and with random norms (``normed_stage*``,
@@ -23,7 +23,7 @@ and reference outputs:
 The functional reference is checked against timm first: in official mode against
 ``forward_intermediates`` and in dense mode (pre-norm) against timm with
 ``strict_img_size=False, always_partition=True``, both at 224 where SEG == that timm model
-(reference [V4]); the diffs go to meta.json.
+(bit for bit); the diffs go to meta.json.
 """
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def build_timm(seed: int, **kwargs):
 
 
 def official_state_dict(model) -> dict:
-    """timm names -> OFF names, plus OFF's persistent buffers (reference §3.1, §3.3)."""
+    """timm names -> OFF names, plus OFF's persistent buffers (timm ``checkpoint_filter_fn`` in reverse)."""
     out = {}
     for k, v in model.state_dict().items():
         m = re.match(r"layers\.(\d+)\.downsample\.(.*)$", k)
@@ -259,7 +259,7 @@ def fixtures(args) -> int:
     save(os.path.join(args.out, "ref_official_224.safetensors"),
          {f"stage{i + 1}": t for i, t in enumerate(ref)})
 
-    # dense (pre-norm) at 224 against timm always_partition (== SEG at multiples of 224, [V4])
+    # dense (pre-norm) at 224 against timm always_partition (== SEG at multiples of 224)
     tap = build_timm(args.seed, strict_img_size=False, always_partition=True)
     tap.load_state_dict(model.state_dict())
     ref_ap = tap.forward_intermediates(x224, norm=False, intermediates_only=True)
@@ -277,7 +277,7 @@ def fixtures(args) -> int:
         img = torch.randn(b, 3, h, w, generator=g)
         outs = functional_swin(img, sd, dense=True)
         if h % 4 == 0 and w % 4 == 0:
-            # reference [V5]: timm with its blocks patched to pad *before* the roll is the SEG
+            # timm with its blocks patched to pad *before* the roll is the SEG
             # behaviour; checks the padding path of this reference against independent code
             ref_v5 = pad_first_timm(tap).forward_intermediates(img, norm=False, intermediates_only=True)
             meta[f"selfcheck_dense_vs_timm_pad_first_{h}x{w}"] = max_diff(

@@ -1,5 +1,5 @@
-//! Cityscapes-DVPS layout (`../shared/reference/metrics_datasets.md` §6), as produced by the
-//! ViP-DeepLab scripts:
+//! Cityscapes-DVPS layout, as produced by the ViP-DeepLab scripts (joe-siyuan-qiao/ViP-DeepLab
+//! `cityscapes-dvps/`):
 //!
 //! ```text
 //! video_sequence/{train,val}/<S:06>_<F:06>_<city>_<cityseq:06>_<cityframe:06>_leftImg8bit.png

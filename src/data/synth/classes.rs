@@ -1,7 +1,7 @@
 //! The classes the synthetic scenes contain, and the raw label ids each dataset stores for them.
 //!
 //! Only the ids the generator writes are listed: the KITTI-360 / Cityscapes label `id`s of
-//! `../shared/reference/metrics_datasets.md` §5.5 (kitti360Scripts `labels.py`). The id → trainId
+//! autonomousvision/kitti360Scripts `kitti360scripts/helpers/labels.py`. The id → trainId
 //! tables (`codeps14`, `cityscapes19`) and the Cityscapes-DVPS void value are the readers'
 //! (`crate::data::labels`), used here so that writer and readers cannot disagree.
 
@@ -111,7 +111,7 @@ impl Class {
     }
 }
 
-/// Cityscapes-DVPS void: class 32, written as 32·1000 (metrics_datasets.md §6).
+/// Cityscapes-DVPS void: class 32, written as 32·1000 (ViP-DeepLab `cityscapes-dvps/README.md`).
 pub const DVPS_VOID: u16 = labels::VOID_PANOPTIC as u16;
 
 /// Label divisor of every `class·1000 + instance` encoding written here.

@@ -1,5 +1,5 @@
-//! KITTI-360 layout (`../shared/reference/metrics_datasets.md` §5, CoDEPS's loader in
-//! `codeps_panopticdeeplab.md` §5.2):
+//! KITTI-360 layout (KITTI-360 documentation page and kitti360Scripts, CoDEPS's loader
+//! `datasets/kitti_360.py`):
 //!
 //! ```text
 //! calibration/perspective.txt            KEY: values (%e); S_rect_00, R_rect_00, P_rect_00, …_01
@@ -28,7 +28,7 @@ use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// Native size and `P_rect_00` intrinsics of the real perspective camera (§5.3).
+/// Native size and `P_rect_00` intrinsics of the real perspective camera (public loaders' values).
 const NATIVE: (f64, f64) = (1408.0, 376.0);
 const K_NATIVE: [f64; 4] = [552.554261, 552.554261, 682.049453, 238.769549];
 /// Stereo baseline (m) of image_01.

@@ -1,5 +1,5 @@
-//! KITTI raw layout with Eigen-style split files (`../shared/reference/metrics_datasets.md` §8.1,
-//! monodepth2 conventions in `swin_monodepth2.md` §7):
+//! KITTI raw layout with Eigen-style split files (nianticlabs/monodepth2 @ b676244
+//! `datasets/kitti_dataset.py`, `kitti_utils.py`, `splits/`):
 //!
 //! ```text
 //! <date>/calib_cam_to_cam.txt     KEY: values (%e); S_rect_02, R_rect_00, P_rect_00…03, …

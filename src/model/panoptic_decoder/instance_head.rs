@@ -1,7 +1,7 @@
 //! Instance head (centre and offset sub-heads): robot-learning-freiburg/CoDEPS @ 555c306
 //! `models/instance_head.py` (`InstanceHead`, `_InstanceDecoder`, `_InstanceHead`), a variant of
 //! bowenc0221/panoptic-deeplab @ cf8e20b `segmentation/model/decoder/panoptic_deeplab.py`;
-//! reference codeps_panopticdeeplab.md §2.5 and §3.2. Names follow CoDEPS:
+//! see docs/decoders.md. Names follow CoDEPS:
 //!
 //! * `decoder.net.conv.0`: 1×1 conv f4 → 256, no bias, no BN, no ReLU (CoDEPS's stand-in for
 //!   Panoptic-DeepLab's ASPP);

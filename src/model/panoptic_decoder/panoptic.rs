@@ -11,7 +11,7 @@ use super::{InstanceHead, SemanticHead};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct PanopticDecoderConfig {
-    /// semantic classes; CoDEPS label mode `codeps`, 14 (reference §1.4)
+    /// semantic classes; CoDEPS label mode `codeps` (`datasets/dataset.py`), 14
     pub num_classes: i64,
     /// build the thing-mask sub-head; CoDEPS `instance_head.use_thing_mask`, False when adapting
     pub use_thing_mask: bool,

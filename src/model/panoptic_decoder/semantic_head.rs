@@ -1,5 +1,5 @@
 //! Semantic head: robot-learning-freiburg/CoDEPS @ 555c306 `models/semantic_head.py`
-//! (`SemanticHead`, `use_guda_fusion=True`), reference codeps_panopticdeeplab.md §2.4 and §3.2.
+//! (`SemanticHead`, `use_guda_fusion=True`); see docs/decoders.md.
 //! The paper calls the panoptic decoder "Panoptic-DeepLab-based"; the pretrained decoder it loads
 //! (CoDEPS) is not a DeepLab/ASPP head but the Monodepth2 upconv trunk with multi-scale fusion:
 //!

@@ -2,7 +2,7 @@
 //!
 //! microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` `WindowAttention`; names as
 //! the official checkpoint: `qkv`, `proj`, `relative_position_bias_table`. The index buffer is
-//! computed here and never registered as a variable (reference/swin_monodepth2.md §1.3, §8.7–8.8).
+//! computed here and never registered as a variable (docs/swin.md, "Numerics").
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 

@@ -4,7 +4,7 @@
 //! the names (`norm1`, `attn`, `norm2`, `mlp.fc1`, `mlp.fc2`) and the official mode;
 //! Swin-Transformer-Semantic-Segmentation @ 87e6f905 `mmseg/models/backbones/swin_transformer.py`
 //! for the dense mode's order pad -> roll -> attention -> unroll -> crop
-//! (reference/swin_monodepth2.md §1.4, §2.2, §8.2–8.3).
+//! (docs/swin.md, "Decisions").
 use tch::nn::{self, Module};
 use tch::Tensor;
 
@@ -94,7 +94,7 @@ impl nn::ModuleT for Mlp {
 }
 
 pub(crate) fn layer_norm(p: nn::Path, dim: i64) -> nn::LayerNorm {
-    // eps 1e-5, weight 1, bias 0: torch.nn.LayerNorm defaults (reference §8.10)
+    // eps 1e-5, weight 1, bias 0: torch.nn.LayerNorm defaults, as in OFF and SEG
     nn::layer_norm(p, vec![dim], nn::LayerNormConfig::default())
 }
 
@@ -193,7 +193,7 @@ impl SwinTransformerBlock {
         let shift = self.shift_at(h, w);
 
         let y = self.norm1.forward(x).view([b, h, w, c]); // [B, H, W, C]
-                                                          // pad after norm1: padded tokens are exact zeros and are not masked (reference §8.3)
+                                                          // pad after norm1: padded tokens are exact zeros and are not masked (as in SEG)
         let y = pad_bottom_right_nhwc(&y, hp - h, wp - w); // [B, Hp, Wp, C]
         let y = if shift > 0 {
             y.roll([-shift, -shift], [1, 2])

@@ -1,11 +1,11 @@
 //! `SwinConfig`: the hyperparameters of the Swin encoder and the two forward modes.
 //!
 //! Defaults follow microsoft/Swin-Transformer @ f82860bf `configs/swin/swin_tiny_patch4_window7_224.yaml`
-//! and `config.py` (reference/swin_monodepth2.md §1.1).
+//! and `config.py` (see docs/swin.md).
 use anyhow::{bail, Result};
 use serde::{Deserialize, Serialize};
 
-/// Which upstream behaviour the encoder reproduces (reference/swin_monodepth2.md §2, §8.1).
+/// Which upstream behaviour the encoder reproduces (docs/swin.md, "Decisions").
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum SwinMode {

@@ -2,7 +2,7 @@
 //!
 //! microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` `PatchMerging` (names
 //! `norm`, `reduction`; sub-grid order x0, x1, x2, x3); odd sizes zero-padded at the bottom/right
-//! as Swin-Transformer-Semantic-Segmentation @ 87e6f905 (reference/swin_monodepth2.md §1.5, §2.5, §8.9).
+//! as Swin-Transformer-Semantic-Segmentation @ 87e6f905 `PatchMerging` (docs/swin.md).
 use tch::nn::{self, Module};
 use tch::Tensor;
 

@@ -3,8 +3,8 @@
 //! Upstream: microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` (architecture and
 //! parameter names: the official `swin_tiny_patch4_window7_224.pth` layout, downsample at the END
 //! of stage i as `layers.{i}.downsample`) and SwinTransformer/Swin-Transformer-Semantic-Segmentation
-//! @ 87e6f905 `mmseg/models/backbones/swin_transformer.py` (dense mode). Facts and gotchas:
-//! `../shared/reference/swin_monodepth2.md` §1–4, §8; decisions: `docs/swin.md`.
+//! @ 87e6f905 `mmseg/models/backbones/swin_transformer.py` (dense mode). Facts, gotchas and
+//! decisions: `docs/swin.md`.
 //!
 //! One file per paper component: [`PatchEmbed`], [`WindowAttention`], [`SwinTransformerBlock`]
 //! (+ [`Mlp`]), [`PatchMerging`], [`BasicLayer`] (a stage), [`SwinTransformer`] (the encoder);

@@ -3,12 +3,12 @@
 //!
 //! Behaviour as microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py`
 //! (`window_partition`, `window_reverse`, `relative_position_index`, `attn_mask`) and
-//! Swin-Transformer-Semantic-Segmentation @ 87e6f905 (mask on the padded grid); see
-//! reference/swin_monodepth2.md §1.3, §1.4, §2, §8.
+//! Swin-Transformer-Semantic-Segmentation @ 87e6f905 (mask on the padded grid,
+//! `BasicLayer.forward`); see docs/swin.md.
 use tch::{Device, Kind, Tensor};
 
 /// Value added to the attention scores of token pairs from different shift regions (OFF: -100,
-/// not -inf; reference §8.6).
+/// not -inf; `SwinTransformerBlock.__init__` `attn_mask`).
 pub const MASK_VALUE: f64 = -100.0;
 
 /// `[B, H, W, C]` -> `[B*nW, ws*ws, C]`, windows batch-major then row-major
@@ -38,7 +38,7 @@ pub fn window_reverse(windows: &Tensor, ws: i64, h: i64, w: i64) -> Tensor {
 
 /// `relative_position_index` for a `ws`×`ws` window: `[ws*ws * ws*ws]` int64 (flattened
 /// `[N, N]`), `index[i, j] = (r_i - r_j + ws-1) * (2ws-1) + (c_i - c_j + ws-1)` with query i,
-/// key j and row-major tokens (reference §1.3, §8.7). Computed, never loaded.
+/// key j and row-major tokens (OFF `WindowAttention.__init__`). Computed, never loaded.
 pub fn relative_position_index(ws: i64, device: Device) -> Tensor {
     let n = ws * ws;
     let mut idx = Vec::with_capacity((n * n) as usize);

@@ -2,8 +2,8 @@
 //!
 //! microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` `PatchEmbed` (names
 //! `proj`, `norm`); right/bottom zero padding of the (already normalised) image to a multiple of
-//! the patch as Swin-Transformer-Semantic-Segmentation @ 87e6f905 (reference/swin_monodepth2.md
-//! §1.2, §2.1, §8.4).
+//! the patch as Swin-Transformer-Semantic-Segmentation @ 87e6f905 `PatchEmbed.forward`
+//! (docs/swin.md).
 use tch::nn::{self, Module};
 use tch::Tensor;
 

@@ -3,7 +3,7 @@
 //!
 //! microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` `BasicLayer`; the mask is
 //! built once per forward on the padded grid as Swin-Transformer-Semantic-Segmentation @ 87e6f905
-//! `BasicLayer.forward` (reference/swin_monodepth2.md §1.4, §2.3, §2.6).
+//! `BasicLayer.forward` (docs/swin.md, "Decisions").
 use tch::nn;
 use tch::Tensor;
 

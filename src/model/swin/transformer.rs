@@ -3,7 +3,7 @@
 //! Names as microsoft/Swin-Transformer @ f82860bf `models/swin_transformer.py` (`patch_embed`,
 //! `layers.{i}`, downsample at the end of stage i) plus the per-stage output norms `norm{i}` of
 //! Swin-Transformer-Semantic-Segmentation @ 87e6f905 `mmseg/models/backbones/swin_transformer.py`
-//! in dense mode. No classification `norm` / `head` (reference/swin_monodepth2.md §1.6, §2.6–2.7).
+//! in dense mode. No classification `norm` / `head` (docs/swin.md).
 use tch::nn::{self, Module};
 use tch::Tensor;
 
@@ -128,7 +128,7 @@ mod tests {
     use super::*;
     use tch::{Device, Kind};
 
-    /// The variable set equals the official checkpoint's parameter keys (reference §3.1): 173
+    /// The variable set equals the official checkpoint's parameter keys (OFF state dict): 173
     /// parameters minus `norm.*` and `head.*` (4) = 169, plus `norm0..3` (8) in dense mode.
     #[test]
     fn variable_names_match_official_layout() {
@@ -168,7 +168,7 @@ mod tests {
             vec!["norm0.", "norm1.", "norm2.", "norm3."]
         );
         let n: i64 = vars.values().map(|t| t.numel() as i64).sum();
-        assert_eq!(n, 27_520_698); // SEG backbone, reference §3.2
+        assert_eq!(n, 27_520_698); // SEG backbone's state dict
     }
 
     #[test]
