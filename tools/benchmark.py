@@ -177,6 +177,8 @@ class Bench:
             L += self.threshold_table(rows, order, hs)
             L += ["", "PQ of things and stuff:", ""]
             L += self.things_stuff_table(rows, order, hs)
+            L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
+            L += self.own_copy_lines(tree, hs)
             L += [""]
             checks += self.checks(rows, hs, label)
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
@@ -231,6 +233,19 @@ class Bench:
             r = rows[name]
             L.append(f"| {name} | " + " | ".join(f"{r[h][k]:.2f}" for h in hs
                                                  for k in ("pq", "pq_things", "pq_stuff")) + " |")
+        return L
+
+    def own_copy_lines(self, tree, hs):
+        """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row)."""
+        j = json.loads((self.work / "eval" / tree / "final" / "metrics.json").read_text())
+        names = dict(MODELS)
+        fut = [h for h in hs if h != "t+0"]
+        head = ["Network"] + [f"{k} {h}" for h in fut for k in ("PQ", "PQ own copy", "PDC-Q", "PDC-Q own copy")]
+        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        for e in [j] + j.get("rows", []):
+            h, c = e["horizons"], e["last_seen_frame"]["horizons"]
+            L.append(f"| {names[e['model']]} | " + " | ".join(
+                f"{h[k]['pq']:.2f} | {c[k]['pq']:.2f} | {h[k]['pdcq']:.2f} | {c[k]['pdcq']:.2f}" for k in fut) + " |")
         return L
 
     def checks(self, rows, hs, label):
