@@ -241,25 +241,27 @@ fn apply_loss_preset(root: &mut Value) -> Result<()> {
     };
     let preset: crate::loss::LossPreset = serde_yaml::from_value(preset)
         .map_err(|e| anyhow!("key `loss.preset`: {e} (paper, codeps or panoptic_deeplab)"))?;
-    for (key, v) in preset.entries() {
-        let mut cur = &mut *loss;
-        let parts: Vec<&str> = key.split('.').collect();
-        for (i, part) in parts.iter().enumerate() {
-            if cur.is_null() {
-                *cur = Value::Mapping(Default::default());
+    fill_unset(loss, &preset.defaults());
+    Ok(())
+}
+
+/// Copy into `dst` every key of `defaults` it lacks (or holds as null), recursively; a value
+/// that is not a mapping where `defaults` has one is left for deserialisation to name.
+fn fill_unset(dst: &mut Value, defaults: &Value) {
+    if dst.is_null() {
+        *dst = defaults.clone();
+        return;
+    }
+    if let (Value::Mapping(d), Value::Mapping(s)) = (dst, defaults) {
+        for (k, v) in s {
+            match d.get_mut(k) {
+                Some(x) => fill_unset(x, v),
+                None => {
+                    d.insert(k.clone(), v.clone());
+                }
             }
-            let Value::Mapping(m) = cur else {
-                break; // not a mapping: deserialisation names the key
-            };
-            let k = Value::from(*part);
-            if i + 1 == parts.len() {
-                m.entry(k).or_insert(v.clone());
-                break;
-            }
-            cur = m.entry(k).or_insert(Value::Null);
         }
     }
-    Ok(())
 }
 
 pub fn apply_override(root: &mut Value, spec: &str) -> Result<()> {

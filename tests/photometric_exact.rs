@@ -1386,30 +1386,37 @@ fn smoke_task(root: &Path, (h, w): (usize, usize)) -> ForecastTask {
     pdcast::model::registry::build_task(&cfg).unwrap()
 }
 
-#[test]
-fn exact_depth_and_pose_warp_64x192() {
+/// One tree rendered at `native` with `frames` frames per sequence, read at `feed`, each of
+/// `augs` over `batches` batches; every ratio checked against `limit`.
+fn warp_cases(
+    name: &str,
+    native: (usize, usize),
+    feed: (usize, usize),
+    frames: usize,
+    augs: &[Aug],
+    batches: usize,
+    limit: f64,
+) {
     tch::set_num_threads(1);
-    let root = gen_tree("64x192", 64, 192, 30);
-    let task = smoke_task(&root, (64, 192));
-    for aug in &AUGS {
-        let r = run_case(&root, (64, 192), (64, 192), aug, 8, &task);
-        check(&r, aug, 0.7);
+    let root = gen_tree(name, native.0, native.1, frames);
+    let task = smoke_task(&root, feed);
+    for aug in augs {
+        let r = run_case(&root, native, feed, aug, batches, &task);
+        check(&r, aug, limit);
     }
     let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn exact_depth_and_pose_warp_64x192() {
+    warp_cases("64x192", (64, 192), (64, 192), 30, &AUGS, 8, 0.7);
 }
 
 /// The same scene rendered at 4× and resized to 64×192 by the reader (antialiased images, the
 /// intrinsics through the pixel-centre rule): the exact warp matches much better.
 #[test]
 fn exact_depth_and_pose_warp_64x192_from_4x_render() {
-    tch::set_num_threads(1);
-    let root = gen_tree("256x768", 256, 768, 30);
-    let task = smoke_task(&root, (64, 192));
-    for aug in &AUGS[..2] {
-        let r = run_case(&root, (256, 768), (64, 192), aug, 4, &task);
-        check(&r, aug, 0.55);
-    }
-    let _ = std::fs::remove_dir_all(&root);
+    warp_cases("256x768", (256, 768), (64, 192), 30, &AUGS[..2], 4, 0.55);
 }
 
 #[test]
@@ -1418,12 +1425,5 @@ fn exact_depth_and_pose_warp_192x704() {
         println!("192x704: set PDCAST_PHOTO_FULL=1 to run");
         return;
     }
-    tch::set_num_threads(1);
-    let root = gen_tree("192x704", 192, 704, 16);
-    let task = smoke_task(&root, (192, 704));
-    for aug in &AUGS[..2] {
-        let r = run_case(&root, (192, 704), (192, 704), aug, 2, &task);
-        check(&r, aug, 0.7);
-    }
-    let _ = std::fs::remove_dir_all(&root);
+    warp_cases("192x704", (192, 704), (192, 704), 16, &AUGS[..2], 2, 0.7);
 }

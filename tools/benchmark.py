@@ -178,7 +178,7 @@ class Bench:
             L += ["", "PQ of things and stuff:", ""]
             L += self.things_stuff_table(rows, order, hs)
             L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
-            L += self.own_copy_lines(tree, hs)
+            L += self.own_copy_lines(j, hs)
             L += [""]
             checks += self.checks(rows, hs, label)
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
@@ -208,7 +208,7 @@ class Bench:
 
     def main_table(self, rows, order, hs):
         head = ["Network"] + [f"{m} {h}" for h in hs for m in ("PDC-Q", "PQ", "RMSE")] + ["PDC-Q mean"]
-        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        L = table_head(head)
         for name in order:
             r = rows[name]
             cells = []
@@ -220,7 +220,7 @@ class Bench:
 
     def threshold_table(self, rows, order, hs):
         head = ["Network"] + [f"{h} u={u}" for h in hs for u in THRESHOLDS]
-        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        L = table_head(head)
         for name in order:
             r = rows[name]
             L.append(f"| {name} | " + " | ".join(f"{r[h]['pdcq_u'][u]:.2f}" for h in hs for u in THRESHOLDS) + " |")
@@ -228,20 +228,19 @@ class Bench:
 
     def things_stuff_table(self, rows, order, hs):
         head = ["Network"] + [f"{h} {k}" for h in hs for k in ("PQ", "PQ things", "PQ stuff")]
-        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        L = table_head(head)
         for name in order:
             r = rows[name]
             L.append(f"| {name} | " + " | ".join(f"{r[h][k]:.2f}" for h in hs
                                                  for k in ("pq", "pq_things", "pq_stuff")) + " |")
         return L
 
-    def own_copy_lines(self, tree, hs):
+    def own_copy_lines(self, j, hs):
         """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row)."""
-        j = json.loads((self.work / "eval" / tree / "final" / "metrics.json").read_text())
         names = dict(MODELS)
         fut = [h for h in hs if h != "t+0"]
         head = ["Network"] + [f"{k} {h}" for h in fut for k in ("PQ", "PQ own copy", "PDC-Q", "PDC-Q own copy")]
-        L = ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
+        L = table_head(head)
         for e in [j] + j.get("rows", []):
             h, c = e["horizons"], e["last_seen_frame"]["horizons"]
             L.append(f"| {names[e['model']]} | " + " | ".join(
@@ -384,6 +383,11 @@ class Bench:
         fig.tight_layout()
         fig.savefig(path, dpi=100)
         plt.close(fig)
+
+
+def table_head(head):
+    """Markdown header and separator of a table whose first column is text, the others numbers."""
+    return ["| " + " | ".join(head) + " |", "|---" + "|---:" * (len(head) - 1) + "|"]
 
 
 def smooth(v, n=10):

@@ -88,24 +88,32 @@ pub enum LossPreset {
 }
 
 impl LossPreset {
-    /// The preset's values as `(dotted key under loss, YAML value)`, what the config loader
-    /// fills in where the config leaves a key unset.
-    pub fn entries(self) -> Vec<(&'static str, serde_yaml::Value)> {
-        use serde_yaml::Value;
+    /// The preset as a `loss:` mapping (`weights`, `instance_reduction`, `photometric_images`),
+    /// what the config loader fills in where the config leaves a key unset; the terms a preset
+    /// does not name keep the `LossWeights` defaults.
+    pub fn defaults(self) -> serde_yaml::Value {
+        use InstanceReduction::{Mean, Weighted};
+        use PhotometricImages::{Augmented, Clean};
         let (photo, center, offset, reduction, images) = match self {
-            LossPreset::Paper => (1.0, 10.0, 0.1, "weighted", "clean"),
-            LossPreset::Codeps => (10.0, 20.0, 0.1, "mean", "augmented"),
-            LossPreset::PanopticDeeplab => (1.0, 200.0, 0.01, "weighted", "clean"),
+            LossPreset::Paper => (1.0, 10.0, 0.1, Weighted, Clean),
+            LossPreset::Codeps => (10.0, 20.0, 0.1, Mean, Augmented),
+            LossPreset::PanopticDeeplab => (1.0, 200.0, 0.01, Weighted, Clean),
         };
-        vec![
-            ("weights.photo", Value::from(photo)),
-            ("weights.smooth", Value::from(1e-3)),
-            ("weights.sem", Value::from(1.0)),
-            ("weights.center", Value::from(center)),
-            ("weights.offset", Value::from(offset)),
-            ("instance_reduction", Value::from(reduction)),
-            ("photometric_images", Value::from(images)),
-        ]
+        let weights = LossWeights {
+            photo,
+            center,
+            offset,
+            ..Default::default()
+        };
+        // plain data structs and unit enums: serialising them cannot fail
+        let mut m = serde_yaml::Mapping::new();
+        let weights = serde_yaml::to_value(weights).unwrap_or_default();
+        m.insert("weights".into(), weights);
+        let reduction = serde_yaml::to_value(reduction).unwrap_or_default();
+        m.insert("instance_reduction".into(), reduction);
+        let images = serde_yaml::to_value(images).unwrap_or_default();
+        m.insert("photometric_images".into(), images);
+        serde_yaml::Value::Mapping(m)
     }
 }
 

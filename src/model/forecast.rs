@@ -160,20 +160,26 @@ mod tests {
     use super::*;
     use tch::{Device, Kind};
 
-    #[test]
-    fn copy_init_forecasts_the_last_frame_until_trained() {
+    /// A two-scale module (8 and 16 channels, embed 12) and features for it.
+    fn small(init: ForecastInit) -> (nn::VarStore, ForecastModule, Vec<Tensor>) {
         let vs = nn::VarStore::new(Device::Cpu);
         let cfg = ForecastConfig {
             embed_dim: 12,
             depth: 2,
             num_heads: vec![3, 6],
-            init: ForecastInit::Copy,
+            init,
         };
         let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
         let f = vec![
             Tensor::randn([2, 8, 6, 10], (Kind::Float, Device::Cpu)),
             Tensor::randn([2, 16, 3, 5], (Kind::Float, Device::Cpu)),
         ];
+        (vs, m, f)
+    }
+
+    #[test]
+    fn copy_init_forecasts_the_last_frame_until_trained() {
+        let (_vs, m, f) = small(ForecastInit::Copy);
         let out = tch::no_grad(|| m.forward_t(&f, &[1, 5], false));
         for k in [1, 5] {
             for (a, b) in out[&k].iter().zip(&f) {
@@ -184,18 +190,7 @@ mod tests {
 
     #[test]
     fn recursive_horizons_share_weights_and_shapes() {
-        let vs = nn::VarStore::new(Device::Cpu);
-        let cfg = ForecastConfig {
-            embed_dim: 12,
-            depth: 2,
-            num_heads: vec![3, 6],
-            init: ForecastInit::Default,
-        };
-        let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
-        let f = vec![
-            Tensor::randn([2, 8, 6, 10], (Kind::Float, Device::Cpu)),
-            Tensor::randn([2, 16, 3, 5], (Kind::Float, Device::Cpu)),
-        ];
+        let (vs, m, f) = small(ForecastInit::Default);
         let out = m.forward_t(&f, &[0, 1, 3], false);
         assert_eq!(out.keys().copied().collect::<Vec<_>>(), vec![0, 1, 3]);
         assert!(out[&0][0].equal(&f[0]));
