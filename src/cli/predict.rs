@@ -2,8 +2,9 @@
 //! from past frames (oldest first). Writes, per horizon, `DIR/t+Δ/<stem>_panoptic.png` and
 //! `<stem>_depth.png` in the encodings of docs/formats.md at the input images' resolution (panoptic
 //! resized nearest, depth bilinear; `<stem>` = the last frame's file stem, so DIR can be scored
-//! against a GT folder), and `DIR/grid.png`, the picture grid at feed size (rows: inputs, panoptic,
-//! depth; columns: horizons).
+//! against a GT folder), and `DIR/grid.png`, the labelled picture at feed size (`viz::labelled_grid`:
+//! the inputs t−3..t on top, per horizon a panoptic and a depth row, a depth colour bar and the
+//! class legend; no GT rows, predict has no GT).
 use crate::config::Config;
 use crate::config::PostProcessConfig;
 use crate::data::augment::resize_image;
@@ -13,7 +14,7 @@ use crate::metrics::score::{encode_rgb8, write_frame_pngs, DEPTH_SUFFIX, PANOPTI
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
 use crate::util::atomic_write;
-use crate::viz::picture_grid;
+use crate::viz::{labelled_grid, Column};
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
 use tch::{Kind, Tensor};
@@ -111,7 +112,7 @@ pub fn run(args: &PredictArgs) -> Result<()> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "frame".into());
-    let (mut pans, mut deps) = (vec![], vec![]);
+    let mut cols = vec![];
     for h in &horizons {
         let f = out
             .get(h)
@@ -133,10 +134,16 @@ pub fn run(args: &PredictArgs) -> Result<()> {
             &dep.get(0).get(0),
             labels.num_classes() as i64,
         )?;
-        pans.push(f.panoptic.panoptic.get(0).to_device(tch::Device::Cpu));
-        deps.push(f.depth.get(0).to_device(tch::Device::Cpu));
+        cols.push(Column {
+            horizon: *h,
+            panoptic: f.panoptic.panoptic.get(0).to_device(tch::Device::Cpu),
+            depth: f.depth.get(0).to_device(tch::Device::Cpu),
+            gt_image: None,
+            gt_panoptic: None,
+            gt_depth: None,
+        });
     }
-    let grid = picture_grid(&frames, &pans, &deps, labels);
+    let grid = labelled_grid(&frames, &cols, labels, task.model.depth_range());
     let pic = crate::viz::to_picture("grid", &grid)?;
     let grid_path = args.out.join("grid.png");
     atomic_write(&grid_path, &encode_rgb8(pic.height, pic.width, &pic.rgb)?)?;

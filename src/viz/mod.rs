@@ -1,7 +1,17 @@
 //! Pictures: colour maps for depth, semantics and panoptic maps (class colours, instance tints,
-//! segment boundaries), and the forecast grid of the paper's qualitative figure (rows: frames,
-//! panoptic, depth; columns: horizons), all in tensor ops; used by TensorBoard logging and
-//! `predict`.
+//! segment boundaries) in tensor ops; the labelled forecast picture ([`labelled_grid`]: past
+//! frames, per-horizon rows, headings, a depth colour bar and a class legend, text in the bundled
+//! DejaVu Sans); animated GIFs ([`write_gif`]). Used by TensorBoard logging, `predict` and
+//! `stream`; the layout is described in docs/formats.md "Pictures".
+mod anim;
+mod labelled;
+pub mod text;
+
+pub use anim::write_gif;
+pub use labelled::{
+    depth_bar, display_range, labelled_grid, labelled_grid_layout, Column, DepthBar, Layout,
+};
+
 use crate::config::PostProcessConfig;
 use crate::data::batch::Batch;
 use crate::data::labels::LabelSet;
@@ -20,6 +30,20 @@ pub fn depth_colormap(depth: &Tensor, min_depth: f64) -> Tensor {
     let valid = depth.gt(0.0);
     let inv = (depth.clamp_min(min_depth).reciprocal() * min_depth).clamp(0.0, 1.0); // 1 at min_depth
     let rgb = ramp(&inv.sqrt()) * valid.to_kind(Kind::Float); // sqrt spreads the far range
+    (rgb * 255.0).round().to_kind(Kind::Uint8)
+}
+
+/// Fixed-range log inverse-depth colour map of the labelled pictures and their colour bar
+/// (bright = near, dark = far, the ramp of [`depth_colormap`]): the colour parameter is
+/// `ln(far / d) / ln(far / near)`, 1 at `near`, 0 at `far` (depths outside clamp), so every decade
+/// of depth gets the same share of the ramp and pictures with one range compare.
+/// `depth` `[B, 1, H, W]` metres (0 = none, drawn black) -> `[B, 3, H, W]` u8.
+pub fn depth_colormap_range(depth: &Tensor, near: f64, far: f64) -> Tensor {
+    let d = depth.to_kind(Kind::Float);
+    let valid = d.gt(0.0);
+    let span = (far / near).ln().max(1e-9);
+    let v = ((d.clamp(near, far).log() * -1.0 + far.ln()) / span).clamp(0.0, 1.0);
+    let rgb = ramp(&v) * valid.to_kind(Kind::Float);
     (rgb * 255.0).round().to_kind(Kind::Uint8)
 }
 
@@ -85,33 +109,6 @@ fn ramp(v: &Tensor) -> Tensor {
     (&lo + (hi - &lo) * f).permute([0, 3, 1, 2])
 }
 
-/// Inverse-depth colour map normalised per image as Monodepth2's pictures (the 95th percentile
-/// of the valid inverse depth is the brightest): `depth` `[B, 1, H, W]` metres (0 = none, black)
-/// -> `[B, 3, H, W]` u8.
-pub fn depth_colormap_auto(depth: &Tensor) -> Tensor {
-    let d = depth.to_kind(Kind::Float);
-    let valid = d.gt(0.0);
-    let inv = d.clamp_min(1e-6).reciprocal() * valid.to_kind(Kind::Float);
-    let b = d.size()[0];
-    let vmax: Vec<f32> = (0..b)
-        .map(|i| {
-            let v = inv.get(i).masked_select(&valid.get(i));
-            if v.numel() == 0 {
-                1.0
-            } else {
-                v.quantile_scalar(0.95, None::<i64>, false, "linear")
-                    .double_value(&[])
-                    .max(1e-6) as f32
-            }
-        })
-        .collect();
-    let vmax = Tensor::from_slice(&vmax)
-        .view([b, 1, 1, 1])
-        .to_device(d.device());
-    let rgb = ramp(&(inv / vmax).clamp(0.0, 1.0)) * valid.to_kind(Kind::Float);
-    (rgb * 255.0).round().to_kind(Kind::Uint8)
-}
-
 /// Panoptic colour map: the class colour, shifted per instance for thing instances (a stable
 /// tint from the instance number), darker segment boundaries, void black.
 /// `panoptic` `[B, H, W]` class·1000+instance -> `[B, 3, H, W]` u8.
@@ -156,85 +153,10 @@ pub fn panoptic_colormap(panoptic: &Tensor, labels: LabelSet) -> Tensor {
     (rgb * shade.unsqueeze(1)).round().to_kind(Kind::Uint8)
 }
 
-/// Stack pictures: `rows[r][c]` `[3, H, W]` u8 (equal sizes) -> `[3, R·H, C·W]`.
-pub fn grid(rows: &[Vec<Tensor>]) -> Tensor {
-    let r: Vec<Tensor> = rows.iter().map(|cols| Tensor::cat(cols, 2)).collect();
-    Tensor::cat(&r, 1)
-}
-
-/// The paper-style picture of one sample: one column per horizon; rows: input frames, panoptic
-/// colour map with instance tints, depth colour map. `inputs` `[3, H, W]` in [0, 1] (oldest
-/// first): column k of K shows input frame T−K+k (clipped to the oldest), so with K = T the top
-/// row is t−3..t. `panoptic` per column `[H, W]`, `depth` per column `[1, H, W]` metres.
-pub fn picture_grid(
-    inputs: &[Tensor],
-    panoptic: &[Tensor],
-    depth: &[Tensor],
-    labels: LabelSet,
-) -> Tensor {
-    let k = panoptic.len() as i64;
-    let t = inputs.len() as i64;
-    let mut top = vec![];
-    for col in 0..k {
-        let i = (t - k + col).clamp(0, (t - 1).max(0));
-        if let Some(f) = inputs.get(i as usize) {
-            top.push((f * 255.0).clamp(0.0, 255.0).round().to_kind(Kind::Uint8));
-        }
-    }
-    let pan: Vec<Tensor> = panoptic
-        .iter()
-        .map(|p| panoptic_colormap(&p.unsqueeze(0), labels).get(0))
-        .collect();
-    let dep: Vec<Tensor> = depth
-        .iter()
-        .map(|d| depth_colormap_auto(&d.unsqueeze(0)).get(0))
-        .collect();
-    let mut rows = vec![];
-    if top.len() == pan.len() {
-        rows.push(top);
-    }
-    rows.push(pan);
-    rows.push(dep);
-    grid(&rows)
-}
-
-/// The forecast grid of sample `b`: one column per horizon; rows: the frame t+Δ (when known),
-/// the post-processed panoptic map (Panoptic-DeepLab fusion with `post`), the predicted depth.
-/// `frames` per horizon `[B, 3, H, W]` in [0, 1].
-pub fn forecast_grid(
-    b: i64,
-    frames: &BTreeMap<i64, Tensor>,
-    out: &BTreeMap<i64, HorizonOutputs>,
-    labels: LabelSet,
-    depth_range: (f64, f64),
-    post: &PostProcessConfig,
-) -> Tensor {
-    let cols: Vec<Tensor> = out
-        .iter()
-        .map(|(d, o)| {
-            let one = |t: &Tensor| t.get(b).unsqueeze(0);
-            let pan = panoptic_fusion(
-                &one(&o.semantic),
-                &one(&o.center),
-                &one(&o.offset),
-                labels,
-                post,
-            )
-            .panoptic;
-            let depth = disp_to_depth(&one(&o.disp[0]), depth_range.0, depth_range.1).1;
-            let mut rows = vec![];
-            if let Some(f) = frames.get(d) {
-                rows.push((f.get(b) * 255.0).clamp(0.0, 255.0).to_kind(Kind::Uint8));
-            }
-            rows.push(panoptic_colormap(&pan, labels).get(0));
-            rows.push(depth_colormap_auto(&depth).get(0));
-            Tensor::cat(&rows, 1) // stack rows along H
-        })
-        .collect();
-    Tensor::cat(&cols, 2) // columns along W
-}
-
-/// TensorBoard pictures of a training batch: the forecast grid of its first sample.
+/// TensorBoard pictures of a training batch: the [`labelled_grid`] of its first sample, the
+/// un-jittered past frames on top, per horizon the target frame, the GT panoptic map (when the
+/// dataset has panoptic labels), the post-processed panoptic forecast (Panoptic-DeepLab fusion
+/// with `post`), the GT depth and the forecast depth; the colour bar spans `depth_range`.
 pub fn training_pictures(
     batch: &Batch,
     out: &BTreeMap<i64, HorizonOutputs>,
@@ -243,13 +165,38 @@ pub fn training_pictures(
     post: &PostProcessConfig,
 ) -> Result<Vec<Picture>> {
     let _g = tch::no_grad_guard();
-    let frames: BTreeMap<i64, Tensor> = batch
-        .targets
+    let clean = batch.clean().get(0); // [F, 3, H, W]
+    let inputs: Vec<Tensor> = batch.input_frames.iter().map(|&i| clean.get(i)).collect();
+    let cols: Vec<Column> = out
         .iter()
-        .enumerate()
-        .map(|(k, t)| (t.horizon, batch.target_image(k)))
+        .map(|(&d, o)| {
+            let one = |t: &Tensor| t.get(0).unsqueeze(0);
+            let panoptic = panoptic_fusion(
+                &one(&o.semantic),
+                &one(&o.center),
+                &one(&o.offset),
+                labels,
+                post,
+            )
+            .panoptic
+            .get(0);
+            let depth = disp_to_depth(&one(&o.disp[0]), depth_range.0, depth_range.1)
+                .1
+                .get(0);
+            // the GT panoptic of a target is class·1000 + instance already (data/targets.rs)
+            let target = batch.targets.iter().position(|t| t.horizon == d);
+            let tg = target.map(|k| &batch.targets[k]);
+            Column {
+                horizon: d,
+                panoptic,
+                depth,
+                gt_image: target.map(|k| batch.target_image(k).get(0)),
+                gt_panoptic: tg.and_then(|t| t.panoptic.as_ref().map(|p| p.panoptic.get(0))),
+                gt_depth: tg.map(|t| t.depth.get(0)),
+            }
+        })
         .collect();
-    let grid = forecast_grid(0, &frames, out, labels, depth_range, post);
+    let grid = labelled_grid(&inputs, &cols, labels, depth_range);
     Ok(vec![to_picture("forecast/grid", &grid)?])
 }
 
@@ -271,6 +218,14 @@ mod tests {
             px(0, 1).iter().sum::<i64>() > px(1, 1).iter().sum::<i64>(),
             "near brighter than far"
         );
+        let r = depth_colormap_range(&d, 1.0, 80.0);
+        let sum = |x: i64| -> i64 { (0..3).map(|ch| r.int64_value(&[0, ch, x / 2, x % 2])).sum() };
+        assert_eq!(sum(0), 0, "no depth is black");
+        assert!(
+            sum(1) == sum(2) && sum(2) > 600,
+            "near the near end (clamped): the brightest"
+        );
+        assert!(sum(3) < 10, "the far end: almost black");
         let s = semantic_colormap(
             &Tensor::from_slice(&[0i64, 1, 99]).view([1, 1, 3]),
             LabelSet::Cityscapes19,
@@ -308,12 +263,5 @@ mod tests {
             .map(|&v| (v as f64 * 0.55).round() as i64)
             .collect();
         assert_eq!(px(0, 3), shaded, "road above void lies on a boundary");
-        let g = picture_grid(
-            &[Tensor::zeros([3, 2, 4], (Kind::Float, Device::Cpu))],
-            &[p.get(0)],
-            &[Tensor::ones([1, 2, 4], (Kind::Float, Device::Cpu))],
-            LabelSet::Codeps14,
-        );
-        assert_eq!(g.size(), vec![3, 6, 4]);
     }
 }
