@@ -358,7 +358,14 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
         }
     }
     let grid = image::open(pout.join("grid.png")).unwrap();
-    assert_eq!((grid.width(), grid.height()), (4 * 192, 3 * 64));
+    // labelled picture: 4 horizon columns of the feed ×2 (64 px high feeds are upscaled) plus
+    // the row-name column; input, panoptic and depth rows plus headings, colour bar and legend
+    assert!(
+        grid.width() > 4 * 384 && grid.height() > 3 * 128,
+        "{}x{}",
+        grid.width(),
+        grid.height()
+    );
     // the prediction folder scores against itself perfectly
     let selfj = d.join("self.json");
     let o = score(&pout, &pout, Some(&selfj));

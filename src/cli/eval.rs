@@ -51,6 +51,10 @@ pub struct EvalArgs {
     /// OUT/frames/gt --pred OUT/frames/pred` re-scores
     #[arg(long)]
     pub save_predictions: bool,
+    /// encode every window's frames anew instead of reusing the features of frames that
+    /// consecutive windows share (the outputs are the same up to float rounding; for timing)
+    #[arg(long)]
+    pub no_feature_cache: bool,
 }
 
 /// One evaluated checkpoint.
@@ -140,6 +144,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             },
             max_samples: args.limit,
             save: args.save_predictions.then_some(frames_dir),
+            feature_cache: !args.no_feature_cache,
         };
         let outcome = evaluate(&cfg, &task, &opts)
             .with_context(|| format!("evaluating {}", ckpt.display()))?;
@@ -162,12 +167,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .iter()
         .map(|r| {
             format!(
-                "{}: checkpoint {} (model {}), {} samples in {:.1} s, median scaling {}",
+                "{}: checkpoint {} (model {}), {} samples in {:.1} s (feature cache {}), median scaling {}",
                 r.name,
                 r.checkpoint.display(),
                 r.model,
                 r.outcome.samples,
                 r.outcome.seconds,
+                if args.no_feature_cache { "off" } else { "on" },
                 if r.median_scaling { "on" } else { "off" }
             )
         })

@@ -11,6 +11,7 @@ pub mod gen_data;
 pub mod inspect;
 pub mod predict;
 pub mod score;
+pub mod stream;
 pub mod train;
 
 #[derive(Parser, Debug)]
@@ -44,6 +45,8 @@ pub enum Command {
     Score(score::ScoreArgs),
     /// Forecast from past frame image files: panoptic and depth PNGs and a picture grid
     Predict(predict::PredictArgs),
+    /// Forecast over a video: each new frame encoded once, PNGs per step and horizon, a GIF
+    Stream(stream::StreamArgs),
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -57,5 +60,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Score(a) => score::run(&a),
         Command::Predict(a) => predict::run(&a),
+        Command::Stream(a) => stream::run(&a),
     }
 }

@@ -9,15 +9,16 @@ use crate::config::Config;
 use crate::config::PostProcessConfig;
 use crate::data::augment::resize_image;
 use crate::data::io::read_rgb8;
-use crate::metrics::evaluate::forecast;
+use crate::data::labels::LabelSet;
+use crate::metrics::evaluate::{forecast, Forecast};
 use crate::metrics::score::{encode_rgb8, write_frame_pngs, DEPTH_SUFFIX, PANOPTIC_SUFFIX};
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
 use crate::util::atomic_write;
 use crate::viz::{labelled_grid, Column};
 use anyhow::{bail, Context, Result};
-use std::path::PathBuf;
-use tch::{Kind, Tensor};
+use std::path::{Path, PathBuf};
+use tch::{Device, Kind, Tensor};
 
 #[derive(clap::Args, Debug)]
 pub struct PredictArgs {
@@ -40,21 +41,118 @@ pub struct PredictArgs {
     pub stuff_area: Option<i64>,
 }
 
-pub fn run(args: &PredictArgs) -> Result<()> {
-    let _g = tch::no_grad_guard();
-    let feed = Config::load(&args.config, &[])?;
-    if !args.checkpoint.is_file() {
-        bail!("{}: no such checkpoint file", args.checkpoint.display());
+/// Loads the checkpoint of `predict` / `stream`: the feed config and a model that forecasts
+/// from past frames (the Oracle, which reads the targets themselves, is refused).
+pub(crate) fn load_forecaster(
+    config: &Path,
+    sets: &[String],
+    checkpoint: &Path,
+) -> Result<(Config, Config, crate::model::task::ForecastTask)> {
+    let feed = Config::load(config, sets)?;
+    if !checkpoint.is_file() {
+        bail!("{}: no such checkpoint file", checkpoint.display());
     }
-    let (cfg, task) = load_checkpoint_task(&args.checkpoint, &[])?;
+    let (cfg, task) = load_checkpoint_task(checkpoint, &[])?;
     if task.model.input() == FrameInput::Targets {
         bail!(
             "{}: this model ({}) reads the target frames themselves, not past frames; it has \
              nothing to forecast from --frames (evaluate it with `pdcast eval`)",
-            args.checkpoint.display(),
+            checkpoint.display(),
             cfg.model.name
         );
     }
+    Ok((feed, cfg, task))
+}
+
+/// The post-processing of `predict` / `stream`: the feed config's, `stuff_area` overridden.
+pub(crate) fn post_config(feed: &Config, stuff_area: Option<i64>) -> Result<PostProcessConfig> {
+    let post = PostProcessConfig {
+        stuff_area: stuff_area.unwrap_or(feed.postprocess.stuff_area),
+        ..feed.postprocess
+    };
+    post.validate().context("--stuff-area")?;
+    Ok(post)
+}
+
+/// One input image at feed size: `[3, H, W]` f32 in [0, 1], and its native (H, W).
+pub(crate) fn read_feed_frame(path: &Path, feed: [usize; 2]) -> Result<(Tensor, (usize, usize))> {
+    let p = read_rgb8(path).with_context(|| format!("{}: not a readable image", path.display()))?;
+    let [fh, fw] = feed;
+    let rgb = resize_image(&p.data, (p.height, p.width), 3, (fh, fw));
+    let t = Tensor::from_slice(&rgb)
+        .view([fh as i64, fw as i64, 3])
+        .permute([2, 0, 1])
+        .to_kind(Kind::Float)
+        / 255.0;
+    Ok((t, (p.height, p.width)))
+}
+
+/// Error unless `native` (of `path`) equals the first frame's size.
+pub(crate) fn check_same_size(
+    path: &Path,
+    native: (usize, usize),
+    first: (&Path, (usize, usize)),
+) -> Result<()> {
+    if native != first.1 {
+        bail!(
+            "{}: size {}x{} differs from {} ({}x{})",
+            path.display(),
+            native.1,
+            native.0,
+            first.0.display(),
+            first.1 .1,
+            first.1 .0
+        );
+    }
+    Ok(())
+}
+
+/// Writes the PNG pair of one horizon at the native resolution (docs/formats.md:
+/// `OUT/t+Δ/<stem>_{panoptic,depth}.png`) and returns the picture column (feed size, CPU).
+pub(crate) fn write_horizon(
+    out: &Path,
+    h: i64,
+    stem: &str,
+    f: &Forecast,
+    native: (usize, usize),
+    labels: LabelSet,
+) -> Result<Column> {
+    let (nh, nw) = (native.0 as i64, native.1 as i64);
+    let pan = f
+        .panoptic
+        .panoptic
+        .to_kind(Kind::Float)
+        .unsqueeze(1)
+        .upsample_nearest2d([nh, nw], None, None)
+        .squeeze_dim(1);
+    let dep = f.depth.upsample_bilinear2d([nh, nw], false, None, None);
+    write_frame_pngs(
+        &out.join(format!("t+{h}")),
+        stem,
+        &pan.get(0).round(),
+        &dep.get(0).get(0),
+        labels.num_classes() as i64,
+    )?;
+    Ok(Column {
+        horizon: h,
+        panoptic: f.panoptic.panoptic.get(0).to_device(Device::Cpu),
+        depth: f.depth.get(0).to_device(Device::Cpu),
+        gt_image: None,
+        gt_panoptic: None,
+        gt_depth: None,
+    })
+}
+
+/// A file's stem (`frame` when it has none).
+pub(crate) fn stem_of(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "frame".into())
+}
+
+pub fn run(args: &PredictArgs) -> Result<()> {
+    let _g = tch::no_grad_guard();
+    let (feed, cfg, task) = load_forecaster(&args.config, &[], &args.checkpoint)?;
     let t = task.model.past_frames() as usize;
     if args.frames.len() < t {
         bail!(
@@ -64,84 +162,29 @@ pub fn run(args: &PredictArgs) -> Result<()> {
     }
     // Extra leading frames are allowed: the model reads the newest `t`.
     let used = &args.frames[args.frames.len() - t..];
-    let mut planes = Vec::new();
-    for f in used {
-        let p = read_rgb8(f).with_context(|| format!("{}: not a readable image", f.display()))?;
-        if let Some(first) = planes
-            .first()
-            .map(|(_, q): &(PathBuf, crate::data::io::Plane<u8>)| (q.height, q.width))
-        {
-            if (p.height, p.width) != first {
-                bail!(
-                    "{}: size {}x{} differs from {} ({}x{})",
-                    f.display(),
-                    p.width,
-                    p.height,
-                    used[0].display(),
-                    first.1,
-                    first.0
-                );
-            }
+    let mut frames = Vec::new();
+    let mut native = (0, 0);
+    for (i, f) in used.iter().enumerate() {
+        let (img, size) = read_feed_frame(f, feed.data.resize)?;
+        if i == 0 {
+            native = size;
         }
-        planes.push((f.clone(), p));
+        check_same_size(f, size, (&used[0], native))?;
+        frames.push(img);
     }
-    let (nh, nw) = (planes[0].1.height, planes[0].1.width);
-    let [fh, fw] = feed.data.resize;
     let dev = task.vs.device();
-    let frames: Vec<Tensor> = planes
-        .iter()
-        .map(|(_, p)| {
-            let rgb = resize_image(&p.data, (p.height, p.width), 3, (fh, fw));
-            Tensor::from_slice(&rgb)
-                .view([fh as i64, fw as i64, 3])
-                .permute([2, 0, 1])
-                .to_kind(Kind::Float)
-                / 255.0
-        })
-        .collect();
     let images = Tensor::stack(&frames, 0).unsqueeze(0).to_device(dev); // [1, T, 3, H, W]
     let horizons = feed.data.horizons.clone();
     let labels = cfg.data.label_set;
-    let post = PostProcessConfig {
-        stuff_area: args.stuff_area.unwrap_or(feed.postprocess.stuff_area),
-        ..feed.postprocess
-    };
-    post.validate().context("--stuff-area")?;
+    let post = post_config(&feed, args.stuff_area)?;
     let out = forecast(task.model.as_ref(), &images, &horizons, labels, &post);
-    let stem = used[t - 1]
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "frame".into());
+    let stem = stem_of(&used[t - 1]);
     let mut cols = vec![];
     for h in &horizons {
         let f = out
             .get(h)
             .with_context(|| format!("the model gave no output for horizon {h}"))?;
-        let pan = f
-            .panoptic
-            .panoptic
-            .to_kind(Kind::Float)
-            .unsqueeze(1)
-            .upsample_nearest2d([nh as i64, nw as i64], None, None)
-            .squeeze_dim(1);
-        let dep = f
-            .depth
-            .upsample_bilinear2d([nh as i64, nw as i64], false, None, None);
-        write_frame_pngs(
-            &args.out.join(format!("t+{h}")),
-            &stem,
-            &pan.get(0).round(),
-            &dep.get(0).get(0),
-            labels.num_classes() as i64,
-        )?;
-        cols.push(Column {
-            horizon: *h,
-            panoptic: f.panoptic.panoptic.get(0).to_device(tch::Device::Cpu),
-            depth: f.depth.get(0).to_device(tch::Device::Cpu),
-            gt_image: None,
-            gt_panoptic: None,
-            gt_depth: None,
-        });
+        cols.push(write_horizon(&args.out, *h, &stem, f, native, labels)?);
     }
     let grid = labelled_grid(&frames, &cols, labels, task.model.depth_range());
     let pic = crate::viz::to_picture("grid", &grid)?;

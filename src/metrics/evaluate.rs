@@ -12,7 +12,8 @@ use crate::data::labels::LabelSet;
 use crate::data::loader::{Loader, LoaderState};
 use crate::data::pipeline::{build_shared, loader_options, Role};
 use crate::model::depth_decoder::disp_to_depth;
-use crate::model::task::{model_frames, ForecastTask, Forecaster};
+use crate::model::stream::FeatureCache;
+use crate::model::task::{model_frames, ForecastTask, Forecaster, HorizonOutputs};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,6 +32,9 @@ pub struct EvalOptions {
     /// post-processed forecast, un-scaled depth), so that `pdcast score --gt DIR/gt --pred
     /// DIR/pred` re-scores them
     pub save: Option<PathBuf>,
+    /// encode each distinct frame once and reuse its features in every window that holds it
+    /// (`model::stream::FeatureCache`); off recomputes every window (`eval --no-feature-cache`)
+    pub feature_cache: bool,
 }
 
 /// Scores of a model and of its last-seen-frame baseline.
@@ -61,11 +65,20 @@ pub fn forecast(
     labels: LabelSet,
     post: &PostProcessConfig,
 ) -> BTreeMap<i64, Forecast> {
+    let out = tch::no_grad(|| model.forward_t(images, horizons, false));
+    postprocess(model, out, labels, post)
+}
+
+/// Post-process raw outputs of `model`: panoptic fusion and disparity -> depth per horizon.
+pub fn postprocess(
+    model: &dyn Forecaster,
+    out: BTreeMap<i64, HorizonOutputs>,
+    labels: LabelSet,
+    post: &PostProcessConfig,
+) -> BTreeMap<i64, Forecast> {
     let _g = tch::no_grad_guard();
     let (min_d, max_d) = model.depth_range();
-    model
-        .forward_t(images, horizons, false)
-        .into_iter()
+    out.into_iter()
         .map(|(h, o)| {
             let panoptic = panoptic_fusion(&o.semantic, &o.center, &o.offset, labels, post);
             let depth = disp_to_depth(&o.disp[0], min_d, max_d).1;
@@ -118,6 +131,7 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
     );
     let dev = task.vs.device();
     let mut samples = 0usize;
+    let mut cache = opts.feature_cache.then(FeatureCache::new);
     for batch in loader.epoch(LoaderState::default()) {
         let mut batch = batch?;
         if opts.max_samples > 0 {
@@ -133,7 +147,16 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
         wanted.dedup();
         // the past frames, or for the Oracle the frames t+Δ themselves
         let frames = model_frames(task.model.as_ref(), &b, &wanted)?;
-        let out = forecast(task.model.as_ref(), &frames, &wanted, labels, &opts.post);
+        let model = task.model.as_ref();
+        let out = match cache.as_mut() {
+            Some(c) => postprocess(
+                model,
+                c.forecast(model, &frames, &wanted),
+                labels,
+                &opts.post,
+            ),
+            None => forecast(model, &frames, &wanted, labels, &opts.post),
+        };
         let last = &out[&0];
         for t in &b.targets {
             let gt = t.panoptic.as_ref().map(|p| &p.panoptic);

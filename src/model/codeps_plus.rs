@@ -66,25 +66,24 @@ impl Forecaster for CodepsPlus {
     }
 
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1], T ≥ k (the last k are read) -> Δ -> outputs at the
-    /// input resolution
-    fn forward_t(
+    /// `frames`: `[N, 3, H, W]` in [0, 1] -> the five ResNet-101 maps `[N, C_i, H/2^(i+1), W/2^(i+1)]`
+    fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        self.encoder.forward_t(&normalize_imagenet(frames), train)
+    }
+
+    /// # Shapes
+    /// `feats`: per map `[B, T, C_i, H_i, W_i]`, T ≥ k (the last k are read) -> Δ -> outputs at
+    /// the input resolution
+    fn forward_encoded(
         &self,
-        frames: &Tensor,
+        feats: &[Tensor],
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let (b, t, c, h, w) = frames.size5().expect("frames: [B, T, 3, H, W]");
         let k = self.past;
-        let x = frames.narrow(1, t - k, k).reshape([b * k, c, h, w]); // [B*k, 3, H, W]
-        let per_scale: Vec<Tensor> = self
-            .encoder
-            .forward_t(&normalize_imagenet(&x), train)
+        let per_scale: Vec<Tensor> = feats
             .iter()
-            .map(|f| {
-                let s = f.size();
-                f.reshape([b, k, s[1], s[2], s[3]]) // [B, k, C_s, H_s, W_s]
-            })
+            .map(|f| f.narrow(1, f.size()[1] - k, k)) // [B, k, C_i, H_i, W_i]
             .collect();
         let future = Stacked::from_map(self.forecast.forward_t(&per_scale, horizons, train));
         self.decoders.forward_stacked(&future, train)

@@ -111,21 +111,39 @@ impl Forecaster for DepthPsPlus {
         (c.min_depth, c.max_depth)
     }
 
+    /// Both branches' encoders: the depth branch's four maps, then the panoptic branch's.
+    ///
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1] -> Δ -> outputs at the input resolution
-    fn forward_t(
+    /// `frames`: `[N, 3, H, W]` in [0, 1] -> 2 × 4 maps `[N, C_s, H/s, W/s]`, s = 4..32
+    fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        let mut maps = self.branch(self.train == TrainBranches::Panoptic, train, |tr| {
+            self.depth.encode_frames(frames, tr)
+        });
+        maps.extend(
+            self.branch(self.train == TrainBranches::Depth, train, |tr| {
+                self.panoptic.encode_frames(frames, tr)
+            }),
+        );
+        maps
+    }
+
+    /// # Shapes
+    /// `feats`: [`Self::encode_frames`]' eight maps, each `[B, T, C_s, H/s, W/s]` -> Δ -> outputs
+    /// at the input resolution
+    fn forward_encoded(
         &self,
-        frames: &Tensor,
+        feats: &[Tensor],
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
+        let (dfeats, pfeats) = feats.split_at(feats.len() / 2);
         // each branch decodes all horizons in one call (Stacked, horizon-major)
         let (stacked_h, disps) = self.branch(self.train == TrainBranches::Panoptic, train, |tr| {
-            let x = self.depth.forward_stacked(frames, horizons, tr);
+            let x = self.depth.forward_encoded(dfeats, horizons, tr);
             (x.horizons, self.depth_head.forward_t(&x.maps, tr).disp)
         });
         let pan = self.branch(self.train == TrainBranches::Depth, train, |tr| {
-            let x = self.panoptic.forward_stacked(frames, horizons, tr);
+            let x = self.panoptic.forward_encoded(pfeats, horizons, tr);
             self.panoptic_head.forward_t(&x.maps, tr)
         });
         let stacked = HorizonOutputs {

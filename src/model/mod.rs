@@ -14,6 +14,7 @@ pub mod pose;
 pub mod registry;
 pub mod resnet;
 pub mod st_conv;
+pub mod stream;
 pub mod swin;
 pub mod swin_forecaster;
 pub mod task;

@@ -45,15 +45,21 @@ impl Forecaster for Oracle {
     }
 
     /// # Shapes
-    /// `frames`: the target frames `[B, K, 3, H, W]` in [0, 1], entry j = I_{t+horizons[j]} ->
-    /// Δ -> outputs at the input resolution
-    fn forward_t(
+    /// `frames`: `[N, 3, H, W]` in [0, 1] -> Swin-T maps `[N, C_s, H/s, W/s]`, s = 4..32
+    fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        self.trunk.encode_frames(frames, train)
+    }
+
+    /// # Shapes
+    /// `feats`: the maps of the target frames, per scale `[B, K, C_s, H/s, W/s]`, entry j =
+    /// I_{t+horizons[j]} -> Δ -> outputs at the input resolution
+    fn forward_encoded(
         &self,
-        frames: &Tensor,
+        feats: &[Tensor],
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let maps = self.trunk.per_frame_stacked(frames, train);
+        let maps = self.trunk.per_frame_stacked(feats);
         let out = self.decoders.forward_t(&maps, train);
         split_outputs(out, horizons)
     }

@@ -42,14 +42,20 @@ impl Forecaster for Pdcast {
     }
 
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1] -> Δ -> outputs at the input resolution
-    fn forward_t(
+    /// `frames`: `[N, 3, H, W]` in [0, 1] -> Swin-T maps `[N, C_s, H/s, W/s]`, s = 4..32
+    fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        self.trunk.encode_frames(frames, train)
+    }
+
+    /// # Shapes
+    /// `feats`: per scale `[B, T, C_s, H/s, W/s]` -> Δ -> outputs at the input resolution
+    fn forward_encoded(
         &self,
-        frames: &Tensor,
+        feats: &[Tensor],
         horizons: &[i64],
         train: bool,
     ) -> BTreeMap<i64, HorizonOutputs> {
-        let future = self.trunk.forward_stacked(frames, horizons, train);
+        let future = self.trunk.forward_encoded(feats, horizons, train);
         self.decoders.forward_stacked(&future, train)
     }
 }

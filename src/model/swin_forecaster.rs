@@ -82,31 +82,22 @@ impl SwinForecaster {
         self.forecasting.as_ref().map_or(1, |f| f.past)
     }
 
-    /// Swin features of every frame, per scale.
+    /// Swin features of each frame on its own (the per-frame half of the streaming split).
     ///
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1] -> per scale `[B, T, C_s, H/s, W/s]`, s = 4..32
-    fn encode(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
-        let (b, t, c, h, w) = frames.size5().expect("frames: [B, T, 3, H, W]");
-        let x = normalize_imagenet(&frames.reshape([b * t, c, h, w])); // [B*T, 3, H, W]
-        self.encoder
-            .forward_t(&x, train)
-            .iter()
-            .map(|f| {
-                let s = f.size();
-                f.reshape([b, t, s[1], s[2], s[3]]) // [B, T, C_s, H_s, W_s]
-            })
-            .collect()
+    /// `frames`: `[N, 3, H, W]` in [0, 1] -> per scale `[N, C_s, H/s, W/s]`, s = 4..32
+    pub fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
+        self.encoder.forward_t(&normalize_imagenet(frames), train)
     }
 
-    /// Forecast: the five adapted maps of every Δ in `horizons` (Δ = 0 is F_t), stacked
-    /// horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for all horizons.
+    /// Forecast from per-frame features: the five adapted maps of every Δ in `horizons` (Δ = 0
+    /// is F_t), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
+    /// all horizons.
     ///
     /// # Shapes
-    /// `frames`: `[B, T, 3, H, W]` in [0, 1], T = k, oldest first -> five maps
+    /// `per_scale`: `[B, T, C_s, H/s, W/s]` (T = k, oldest first) -> five maps
     /// `[K·B, out_i, H/2^(i+1), W/2^(i+1)]`
-    pub fn forward_stacked(&self, frames: &Tensor, horizons: &[i64], train: bool) -> Stacked {
-        let per_scale = self.encode(frames, train);
+    pub fn forward_encoded(&self, per_scale: &[Tensor], horizons: &[i64], train: bool) -> Stacked {
         let Some(fc) = &self.forecasting else {
             // single-frame configuration: the last frame's features serve every horizon
             let last: Vec<Tensor> = per_scale
@@ -121,7 +112,7 @@ impl SwinForecaster {
             let maps = maps.iter().map(|m| m.repeat([k, 1, 1, 1])).collect();
             return Stacked { horizons: hs, maps };
         };
-        let f_t = fc.temporal.forward_t(&per_scale, train);
+        let f_t = fc.temporal.forward_t(per_scale, train);
         let future = Stacked::from_map(fc.forecast.forward_t(&f_t, horizons, train));
         Stacked {
             maps: self.adapter.forward(&future.maps),
@@ -129,15 +120,16 @@ impl SwinForecaster {
         }
     }
 
-    /// Single-frame features of each frame separately (the Oracle on its target frames), stacked
+    /// Single-frame maps of each frame separately (the Oracle on its target frames), stacked
     /// frame-major: rows `j·B..(j+1)·B` are frame j.
     ///
     /// # Shapes
-    /// `frames`: `[B, K, 3, H, W]` in [0, 1] -> five maps `[K·B, out_i, H/2^(i+1), W/2^(i+1)]`
-    pub fn per_frame_stacked(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {
-        // [K, B, 3, H, W]: encode() flattens the first two dims, frame-major
-        let per_scale = self.encode(&frames.transpose(0, 1), train);
-        let flat: Vec<Tensor> = per_scale.iter().map(|f| f.flatten(0, 1)).collect();
+    /// `per_scale`: `[B, K, C_s, H/s, W/s]` -> five maps `[K·B, out_i, H/2^(i+1), W/2^(i+1)]`
+    pub fn per_frame_stacked(&self, per_scale: &[Tensor]) -> Vec<Tensor> {
+        let flat: Vec<Tensor> = per_scale
+            .iter()
+            .map(|f| f.transpose(0, 1).flatten(0, 1))
+            .collect();
         self.adapter.forward(&flat)
     }
 }

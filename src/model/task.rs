@@ -55,13 +55,44 @@ pub trait Forecaster {
     fn past_frames(&self) -> i64;
     /// (min, max) depth of its disparity -> depth conversion
     fn depth_range(&self) -> (f64, f64);
-    /// `frames` `[B, T, 3, H, W]` in [0, 1] (oldest first) -> outputs for each Δ in `horizons`
+    /// The per-frame half of the streaming split (docs/architecture.md, "Streaming"): every frame
+    /// of `frames` `[N, 3, H, W]` in [0, 1] on its own -> its encoder features, per map
+    /// `[N, C_i, H_i, W_i]`. At inference a frame's features do not depend on the other frames of
+    /// the batch, so `pdcast stream` and `eval` compute them once per frame and cache them.
+    fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor>;
+    /// The other half: the features of the frames `forward_t` reads, per map
+    /// `[B, T, C_i, H_i, W_i]` (frame order as in `frames`) -> outputs for each Δ in `horizons`.
+    fn forward_encoded(
+        &self,
+        feats: &[Tensor],
+        horizons: &[i64],
+        train: bool,
+    ) -> BTreeMap<i64, HorizonOutputs>;
+    /// `frames` `[B, T, 3, H, W]` in [0, 1] (oldest first) -> outputs for each Δ in `horizons`:
+    /// `forward_encoded(encode_frames(frames))`, all frames encoded in one batch. A model reading
+    /// k < T past frames encodes the newest k.
     fn forward_t(
         &self,
         frames: &Tensor,
         horizons: &[i64],
         train: bool,
-    ) -> BTreeMap<i64, HorizonOutputs>;
+    ) -> BTreeMap<i64, HorizonOutputs> {
+        let t = frames.size()[1];
+        let k = self.past_frames();
+        let frames = if self.input() == FrameInput::Past && t > k {
+            frames.narrow(1, t - k, k)
+        } else {
+            frames.shallow_clone()
+        };
+        let n = frames.size()[1];
+        // -1 keeps the batch size out of a TorchScript trace (export serves any batch)
+        let feats: Vec<Tensor> = self
+            .encode_frames(&frames.flatten(0, 1), train)
+            .iter()
+            .map(|f| f.unflatten(0, [-1, n]))
+            .collect();
+        self.forward_encoded(&feats, horizons, train)
+    }
     /// which frames `forward_t` reads; the past frames unless a model says otherwise
     fn input(&self) -> FrameInput {
         FrameInput::Past

@@ -82,9 +82,10 @@ impl TemporalScale {
     /// # Shapes
     /// `frames`: `[B, T, C, H, W]` (oldest first, T = k) -> `F_t`: `[B, C, H, W]`
     pub fn forward_t(&self, frames: &Tensor, train: bool) -> Tensor {
-        let (b, t, c, h, w) = frames.size5().expect("temporal: [B, T, C, H, W]");
+        let (_, t, c, h, w) = frames.size5().expect("temporal: [B, T, C, H, W]");
         debug_assert_eq!(t, self.past);
-        let earlier = frames.narrow(1, 0, t - 1).reshape([b, (t - 1) * c, h, w]); // [B, (T-1)C, H, W]
+        // -1: the batch size stays out of a TorchScript trace
+        let earlier = frames.narrow(1, 0, t - 1).reshape([-1, (t - 1) * c, h, w]); // [B, (T-1)C, H, W]
         let current = frames.select(1, t - 1); // [B, C, H, W]
         let context = self.dpc.forward_t(&earlier, train); // [B, C, H, W]
         let (mut x, h, w) = nchw_to_tokens(&Tensor::cat(&[context, current], 1)); // [B, H*W, 2C]

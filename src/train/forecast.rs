@@ -27,6 +27,7 @@ impl Task for ForecastTask {
             post: cfg.postprocess,
             depth,
             max_samples: cfg.train.val_samples,
+            feature_cache: true,
         };
         let out = evaluate(cfg, self, &opts)?;
         let mut v: Vec<(String, f64)> = out.model.scalars().into_iter().collect();

@@ -99,14 +99,14 @@ impl WindowAttention {
     /// `N` must equal the built window's `ws*ws` (the bias table is sized for it).
     pub fn forward_t(&self, x: &Tensor, mask: Option<&Tensor>, train: bool) -> Tensor {
         // [B*nW, N, C] -> [B*nW, N, C]
-        let (bnw, n, c) = x
+        let (_, n, c) = x
             .size3()
             .expect("WindowAttention: input must be [B*nW, N, C]");
         let hd = c / self.num_heads;
         let qkv = self
             .qkv
             .forward(x) // [B*nW, N, 3C]
-            .view([bnw, n, 3, self.num_heads, hd])
+            .view([-1, n, 3, self.num_heads, hd]) // -1 = B*nW: no batch size in a trace
             .permute([2, 0, 3, 1, 4]); // [3, B*nW, heads, N, hd]
         let (q, k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
         let q = q * self.scale;
@@ -116,9 +116,9 @@ impl WindowAttention {
         let attn = match mask {
             Some(mask) => {
                 let nw = mask.size()[0];
-                (attn.view([bnw / nw, nw, self.num_heads, n, n]) // [B, nW, heads, N, N]
+                (attn.view([-1, nw, self.num_heads, n, n]) // [B, nW, heads, N, N]
                     + mask.unsqueeze(1).unsqueeze(0)) // [1, nW, 1, N, N]
-                .view([bnw, self.num_heads, n, n])
+                .view([-1, self.num_heads, n, n])
             }
             None => attn,
         };
@@ -126,7 +126,7 @@ impl WindowAttention {
         let out = attn
             .matmul(&v) // [B*nW, heads, N, hd]
             .transpose(1, 2) // [B*nW, N, heads, hd]
-            .reshape([bnw, n, c]); // [B*nW, N, C]
+            .reshape([-1, n, c]); // [B*nW, N, C]
         dropout(&self.proj.forward(&out), self.proj_drop, train)
     }
 }

@@ -180,7 +180,7 @@ impl SwinTransformerBlock {
         train: bool,
     ) -> Tensor {
         // [B, H*W, C] -> [B, H*W, C]
-        let (b, l, c) = x
+        let (_, l, c) = x
             .size3()
             .expect("SwinTransformerBlock: input must be [B, H*W, C]");
         assert_eq!(
@@ -192,8 +192,9 @@ impl SwinTransformerBlock {
         let (hp, wp) = (round_up(h, ws), round_up(w, ws));
         let shift = self.shift_at(h, w);
 
-        let y = self.norm1.forward(x).view([b, h, w, c]); // [B, H, W, C]
-                                                          // pad after norm1: padded tokens are exact zeros and are not masked (as in SEG)
+        // -1 for B here and below: the batch size stays out of a TorchScript trace
+        let y = self.norm1.forward(x).view([-1, h, w, c]); // [B, H, W, C]
+                                                           // pad after norm1: padded tokens are exact zeros and are not masked (as in SEG)
         let y = pad_bottom_right_nhwc(&y, hp - h, wp - w); // [B, Hp, Wp, C]
         let y = if shift > 0 {
             y.roll([-shift, -shift], [1, 2])
@@ -222,7 +223,7 @@ impl SwinTransformerBlock {
         } else {
             y
         }; // [B, H, W, C]
-        let y = y.reshape([b, l, c]); // [B, H*W, C]
+        let y = y.reshape([-1, l, c]); // [B, H*W, C]
 
         let x = x + drop_path(&y, self.drop_path, train);
         let m = nn::ModuleT::forward_t(&self.mlp, &self.norm2.forward(&x), train);
@@ -235,12 +236,12 @@ impl SwinTransformerBlock {
     /// `[B, C, H, W]` -> `[B, C, H, W]`
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
         // [B, C, H, W] -> [B, C, H, W]
-        let (b, c, h, w) = x
+        let (_, c, h, w) = x
             .size4()
             .expect("SwinTransformerBlock: input must be [B, C, H, W]");
         let tokens = x.flatten(2, 3).transpose(1, 2); // [B, H*W, C]
         self.forward_tokens_t(&tokens, h, w, None, train)
             .transpose(1, 2) // [B, C, H*W]
-            .reshape([b, c, h, w])
+            .reshape([-1, c, h, w])
     }
 }

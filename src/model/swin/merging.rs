@@ -35,14 +35,15 @@ impl PatchMerging {
     /// `[B, H*W, C]` (an `h`×`w` map) -> `[B, ceil(H/2)*ceil(W/2), 2C]`
     pub fn forward(&self, x: &Tensor, h: i64, w: i64) -> Tensor {
         // [B, H*W, C] -> [B, H/2*W/2, 2C]
-        let (b, _, c) = x.size3().expect("PatchMerging: input must be [B, H*W, C]");
-        let x = pad_bottom_right_nhwc(&x.view([b, h, w, c]), h % 2, w % 2); // [B, Hp, Wp, C]
+        let (_, _, c) = x.size3().expect("PatchMerging: input must be [B, H*W, C]");
+        // -1 for B: the batch size stays out of a TorchScript trace
+        let x = pad_bottom_right_nhwc(&x.view([-1, h, w, c]), h % 2, w % 2); // [B, Hp, Wp, C]
         let (h2, w2) = Self::out_size(h, w);
         // channel order (dw, dh, C) with dh fastest = x0 (0,0), x1 (1,0), x2 (0,1), x3 (1,1)
         let x = x
-            .view([b, h2, 2, w2, 2, c]) // [B, H/2, dh, W/2, dw, C]
+            .view([-1, h2, 2, w2, 2, c]) // [B, H/2, dh, W/2, dw, C]
             .permute([0, 1, 3, 4, 2, 5]) // [B, H/2, W/2, dw, dh, C]
-            .reshape([b, h2 * w2, 4 * c]); // [B, H/2*W/2, 4C]
+            .reshape([-1, h2 * w2, 4 * c]); // [B, H/2*W/2, 4C]
         self.reduction.forward(&self.norm.forward(&x)) // [B, H/2*W/2, 2C]
     }
 }

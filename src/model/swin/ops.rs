@@ -14,10 +14,11 @@ pub const MASK_VALUE: f64 = -100.0;
 /// `[B, H, W, C]` -> `[B*nW, ws*ws, C]`, windows batch-major then row-major
 /// (window index = b*nW + wh*nWw + ww). H and W must be multiples of `ws`.
 pub fn window_partition(x: &Tensor, ws: i64) -> Tensor {
-    let (b, h, w, c) = x
+    let (_, h, w, c) = x
         .size4()
         .expect("window_partition: input must be [B, H, W, C]");
-    x.view([b, h / ws, ws, w / ws, ws, c]) // [B, H/ws, ws, W/ws, ws, C]
+    // -1 for B here and below: the batch size stays out of a TorchScript trace
+    x.view([-1, h / ws, ws, w / ws, ws, c]) // [B, H/ws, ws, W/ws, ws, C]
         .permute([0, 1, 3, 2, 4, 5]) // [B, H/ws, W/ws, ws, ws, C]
         .contiguous()
         .view([-1, ws * ws, c]) // [B*nW, ws*ws, C]
@@ -25,15 +26,14 @@ pub fn window_partition(x: &Tensor, ws: i64) -> Tensor {
 
 /// `[B*nW, ws*ws, C]` -> `[B, H, W, C]`, the inverse of [`window_partition`].
 pub fn window_reverse(windows: &Tensor, ws: i64, h: i64, w: i64) -> Tensor {
-    let (bnw, _, c) = windows
+    let (_, _, c) = windows
         .size3()
         .expect("window_reverse: input must be [B*nW, ws*ws, C]");
-    let b = bnw / ((h / ws) * (w / ws));
     windows
-        .view([b, h / ws, w / ws, ws, ws, c]) // [B, H/ws, W/ws, ws, ws, C]
+        .view([-1, h / ws, w / ws, ws, ws, c]) // [B, H/ws, W/ws, ws, ws, C]
         .permute([0, 1, 3, 2, 4, 5]) // [B, H/ws, ws, W/ws, ws, C]
         .contiguous()
-        .view([b, h, w, c]) // [B, H, W, C]
+        .view([-1, h, w, c]) // [B, H, W, C]
 }
 
 /// `relative_position_index` for a `ws`×`ws` window: `[ws*ws * ws*ws]` int64 (flattened

@@ -31,10 +31,12 @@ impl StageOutput {
 
 /// `[B, H*W, C]` -> `[B, C, H, W]`.
 pub fn tokens_to_nchw(x: &Tensor, h: i64, w: i64) -> Tensor {
-    let (b, _, c) = x
+    let (_, _, c) = x
         .size3()
         .expect("tokens_to_nchw: input must be [B, H*W, C]");
-    x.view([b, h, w, c]).permute([0, 3, 1, 2]).contiguous() // [B, C, H, W]
+    x.view([-1, h, w, c]) // -1: no batch size in a TorchScript trace
+        .permute([0, 3, 1, 2])
+        .contiguous() // [B, C, H, W]
 }
 
 /// `[B, C, H, W]` -> (`[B, H*W, C]`, H, W).

@@ -1,0 +1,254 @@
+//! `pdcast stream --config CFG --checkpoint CKPT --frames DIR|FILES… --out DIR`: forecast over a
+//! video, frame by frame. Every new frame is encoded once; the encoder features of the last k
+//! frames wait in a ring buffer (`model::stream::FrameRing`), and only the temporal module, the
+//! forecaster and the decoders run per step. From the k-th frame on, each step writes
+//! `DIR/t+Δ/<stem>_{panoptic,depth}.png` for every horizon (`<stem>` = the newest frame's file
+//! stem, as `predict` names them; docs/formats.md) and one labelled picture
+//! (`viz::labelled_grid`); the pictures of all steps become `DIR/stream.gif`.
+//!
+//! When the frames lie in the tree of the config's dataset (either of its splits) and the
+//! dataset has the window as a sample, the picture shows the real frame t+Δ, its GT panoptic
+//! map and its GT depth next to the forecast of that frame.
+use super::predict::{
+    check_same_size, load_forecaster, post_config, read_feed_frame, stem_of, write_horizon,
+};
+use crate::config::Config;
+use crate::data::batch::{collate, Batch};
+use crate::data::loader::{Dataset, Draw};
+use crate::data::pipeline::{build_dataset, PdDataset, Role};
+use crate::metrics::evaluate::postprocess;
+use crate::model::stream::FrameRing;
+use crate::train::log::Picture;
+use crate::viz::{labelled_grid, to_picture, write_gif, Column};
+use anyhow::{bail, Context, Result};
+use std::collections::{HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tch::{Device, Tensor};
+
+#[derive(clap::Args, Debug)]
+pub struct StreamArgs {
+    /// config giving the feed size (`data.resize`), the horizons and, for GT, the dataset
+    #[arg(long)]
+    pub config: PathBuf,
+    /// checkpoint of a run
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// the video: one folder (its PNG / JPEG files in name order) or the frame files in order
+    #[arg(long, num_args = 1.., required = true)]
+    pub frames: Vec<PathBuf>,
+    /// output folder
+    #[arg(long)]
+    pub out: PathBuf,
+    /// override a key of the config: --set data.root=DIR (repeatable)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// stuff segments below this many pixels become void; default: the config's
+    /// `postprocess.stuff_area`
+    #[arg(long)]
+    pub stuff_area: Option<i64>,
+    /// how long the GIF shows each step, in milliseconds
+    #[arg(long, default_value_t = 250)]
+    pub gif_delay_ms: u32,
+}
+
+/// The frame files of `--frames`: a folder's images in name order, or the files as given.
+fn frame_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    if let [dir] = args {
+        if dir.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+                .with_context(|| format!("--frames {}: cannot list the folder", dir.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                        matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")
+                    })
+                })
+                .collect();
+            v.sort();
+            if v.is_empty() {
+                bail!(
+                    "--frames {}: no PNG or JPEG file in the folder",
+                    dir.display()
+                );
+            }
+            return Ok(v);
+        }
+    }
+    for f in args {
+        if !f.is_file() {
+            bail!("--frames {}: no such file", f.display());
+        }
+    }
+    Ok(args.to_vec())
+}
+
+/// The samples of the config's dataset (both splits, unaugmented), found by frame file: a
+/// sample named `<dataset>/<dir>…/<frame>` is the window whose newest frame is a file with stem
+/// `<frame>` under folders that include every `<dir>` (the readers' names, e.g.
+/// `kitti360/<sequence>/<frame>`).
+struct GtIndex {
+    sets: Vec<PdDataset>,
+    /// frame stem -> (set, sample, the name's folders)
+    by_stem: HashMap<String, Vec<(usize, usize, Vec<String>)>>,
+}
+
+impl GtIndex {
+    /// `None` when the config's dataset cannot be opened (no tree at `data.root`).
+    fn open(feed: &Config) -> Option<Self> {
+        let mut splits = vec![feed.data.val_split.clone(), feed.data.split.clone()];
+        splits.retain(|s| !s.is_empty());
+        splits.dedup();
+        let mut sets = vec![];
+        let mut by_stem: HashMap<String, Vec<(usize, usize, Vec<String>)>> = HashMap::new();
+        for split in splits {
+            let mut data = feed.data.clone();
+            data.val_split = split;
+            let Ok(ds) = build_dataset(&data, Role::Val) else {
+                continue;
+            };
+            let si = sets.len();
+            for i in 0..ds.len() {
+                let Ok(name) = ds.name(i) else { continue };
+                let mut parts: Vec<String> = name.split('/').map(str::to_string).collect();
+                if parts.len() < 2 {
+                    continue;
+                }
+                let stem = parts.pop().unwrap_or_default();
+                parts.remove(0); // the dataset tag
+                by_stem.entry(stem).or_default().push((si, i, parts));
+            }
+            sets.push(ds);
+        }
+        (!sets.is_empty()).then_some(Self { sets, by_stem })
+    }
+
+    /// The sample whose newest frame is `path`, collated.
+    fn sample(&self, path: &Path) -> Result<Option<Batch>> {
+        let comps: Vec<String> = path
+            .components()
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .collect();
+        let Some(cands) = self.by_stem.get(&stem_of(path)) else {
+            return Ok(None);
+        };
+        let Some(&(si, i, _)) = cands
+            .iter()
+            .find(|(_, _, dirs)| dirs.iter().all(|d| comps.contains(d)))
+        else {
+            return Ok(None);
+        };
+        let draw = Draw {
+            sample_seed: 0,
+            batch_seed: 0,
+        };
+        let s = self.sets[si].sample(i, draw)?;
+        Ok(Some(collate(&[s], Device::Cpu)?))
+    }
+}
+
+/// Fills the GT cells of `cols` from the dataset's sample of the window.
+fn add_gt(cols: &mut [Column], b: &Batch) {
+    for (k, t) in b.targets.iter().enumerate() {
+        if let Some(c) = cols.iter_mut().find(|c| c.horizon == t.horizon) {
+            c.gt_image = Some(b.target_image(k).get(0));
+            c.gt_panoptic = t.panoptic.as_ref().map(|p| p.panoptic.get(0));
+            c.gt_depth = Some(t.depth.get(0));
+        }
+    }
+}
+
+/// Pads every picture with black to the largest size among them (a GIF has one size; windows
+/// with and without GT rows differ in height).
+fn pad_to_common(pics: &mut [Picture]) {
+    let (h, w) = pics
+        .iter()
+        .fold((0, 0), |(h, w), p| (h.max(p.height), w.max(p.width)));
+    for p in pics.iter_mut().filter(|p| (p.height, p.width) != (h, w)) {
+        let mut rgb = vec![0u8; h * w * 3];
+        for (y, row) in p.rgb.chunks_exact(p.width * 3).enumerate() {
+            rgb[y * w * 3..y * w * 3 + row.len()].copy_from_slice(row);
+        }
+        (p.height, p.width, p.rgb) = (h, w, rgb);
+    }
+}
+
+pub fn run(args: &StreamArgs) -> Result<()> {
+    let _g = tch::no_grad_guard();
+    let (feed, cfg, task) = load_forecaster(&args.config, &args.set, &args.checkpoint)?;
+    let files = frame_files(&args.frames)?;
+    let k = task.model.past_frames() as usize;
+    if files.len() < k {
+        bail!(
+            "--frames: {} frames given, the model reads {k} past frames",
+            files.len()
+        );
+    }
+    let horizons = feed.data.horizons.clone();
+    let labels = cfg.data.label_set;
+    let post = post_config(&feed, args.stuff_area)?;
+    let gt = GtIndex::open(&feed);
+    let model = task.model.as_ref();
+    let dev = task.vs.device();
+    let mut ring = FrameRing::new(k);
+    let mut inputs: VecDeque<Tensor> = VecDeque::with_capacity(k + 1);
+    let mut pictures = vec![];
+    let (mut native, mut with_gt) = ((0, 0), 0usize);
+    // seconds spent encoding new frames, forecasting + post-processing, writing outputs
+    let (mut t_enc, mut t_fc, mut t_out) = (0.0, 0.0, 0.0);
+    let t0 = Instant::now();
+    for (i, path) in files.iter().enumerate() {
+        let (img, size) = read_feed_frame(path, feed.data.resize)?;
+        if i == 0 {
+            native = size;
+        }
+        check_same_size(path, size, (&files[0], native))?;
+        let ts = Instant::now();
+        ring.push(model.encode_frames(&img.unsqueeze(0).to_device(dev), false));
+        t_enc += ts.elapsed().as_secs_f64();
+        inputs.push_back(img);
+        if inputs.len() > k {
+            inputs.pop_front();
+        }
+        if !ring.is_full() {
+            continue;
+        }
+        let ts = Instant::now();
+        let out = postprocess(model, ring.forecast(model, &horizons), labels, &post);
+        let tw = Instant::now();
+        t_fc += (tw - ts).as_secs_f64();
+        let stem = stem_of(path);
+        let mut cols = vec![];
+        for h in &horizons {
+            let f = out
+                .get(h)
+                .with_context(|| format!("the model gave no output for horizon {h}"))?;
+            cols.push(write_horizon(&args.out, *h, &stem, f, native, labels)?);
+        }
+        if let Some(b) = gt.as_ref().map(|g| g.sample(path)).transpose()?.flatten() {
+            add_gt(&mut cols, &b);
+            with_gt += 1;
+        }
+        let frames: Vec<Tensor> = inputs.iter().map(Tensor::shallow_clone).collect();
+        let grid = labelled_grid(&frames, &cols, labels, model.depth_range());
+        pictures.push(to_picture(&stem, &grid)?);
+        t_out += tw.elapsed().as_secs_f64();
+    }
+    let steps = pictures.len();
+    let secs = t0.elapsed().as_secs_f64();
+    pad_to_common(&mut pictures);
+    let gif = args.out.join("stream.gif");
+    let tg = Instant::now();
+    write_gif(&gif, &pictures, args.gif_delay_ms)?;
+    let t_gif = tg.elapsed().as_secs_f64();
+    println!(
+        "stream: {} frames, {steps} steps (k = {k}, horizons {:?}) in {secs:.1} s (encoding \
+         {t_enc:.1} s, forecasting {t_fc:.1} s, PNGs + pictures {t_out:.1} s; GIF {t_gif:.1} s) \
+         -> {}/t+Δ/; GT shown for {with_gt} steps; animation {}",
+        files.len(),
+        horizons,
+        args.out.display(),
+        gif.display()
+    );
+    Ok(())
+}
