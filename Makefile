@@ -77,6 +77,7 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 	  $(CARGO) bench --bench throughput
 	$(CARGO) bench --bench data_loader
 	$(CARGO) bench --bench score
+	$(CARGO) bench --bench stream
 
 # The paper's Table I on synthetic KITTI-360 (docs/results.md): trees, the four models of
 # configs/bench/*.yaml trained under one budget, eval, tables and plots; resumable (run it again

@@ -1,7 +1,8 @@
 //! The CI smoke training (issue 5): PDCast at full architecture with the small config on a
 //! synthetic KITTI-360 tree, through the CLI. Checks the loss falls, every loss term is finite
 //! and logged, checkpoints are written and reload, resume through the CLI is exact, and the
-//! exports (safetensors, TorchScript) load in Python and reproduce the Rust forward.
+//! exports (safetensors, TorchScript: the whole forward and the streaming split) load in Python
+//! and reproduce the Rust forward at batch sizes other than the traced one.
 mod common;
 use std::path::Path;
 
@@ -136,22 +137,23 @@ fn smoke_training_resume_and_export() {
     let (cfg, task) = pdcast::model::registry::load_checkpoint_task(&ckpt, &[]).unwrap();
     let fixture = dir.join("io.safetensors");
     {
+        // the Rust forward at batch 1 and 3; the modules are traced at batch 2
         let _g = tch::no_grad_guard();
         tch::manual_seed(5);
         let [h, w] = cfg.data.resize;
-        let x = tch::Tensor::rand(
-            [1, 4, 3, h as i64, w as i64],
-            (tch::Kind::Float, tch::Device::Cpu),
-        );
-        let out = task.model.forward_t(&x, &cfg.data.horizons, false);
         let (lo, hi) = task.model.depth_range();
-        let packed = pdcast::cli::export::pack_outputs(&out, &cfg.data.horizons, lo, hi);
-        pdcast::tensor_io::write(
-            &fixture,
-            &[("frames".into(), x), ("outputs".into(), packed)],
-            Default::default(),
-        )
-        .unwrap();
+        let mut io = vec![];
+        for b in [1i64, 3] {
+            let x = tch::Tensor::rand(
+                [b, 4, 3, h as i64, w as i64],
+                (tch::Kind::Float, tch::Device::Cpu),
+            );
+            let out = task.model.forward_t(&x, &cfg.data.horizons, false);
+            let packed = pdcast::cli::export::pack_outputs(&out, &cfg.data.horizons, lo, hi);
+            io.push((format!("frames_b{b}"), x));
+            io.push((format!("outputs_b{b}"), packed));
+        }
+        pdcast::tensor_io::write(&fixture, &io, Default::default()).unwrap();
     }
     let ts = dir.join("model.pt");
     let st = dir.join("model.safetensors");
@@ -181,7 +183,14 @@ fn smoke_training_resume_and_export() {
         ],
     );
     let v: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
-    assert!(v["max_abs_diff"].as_f64().unwrap() < 1e-3, "{v}");
+    // the whole module and the streaming split (encoder per frame, forecaster on the window's
+    // features), each at batch 1 and 3
+    for key in ["whole_b1", "whole_b3", "split_b1", "split_b3"] {
+        assert!(
+            v["max_abs_diff"][key].as_f64().unwrap() < 1e-3,
+            "{key}: {v}"
+        );
+    }
     assert_eq!(v["model"], "pdcast");
     assert!(v["tensors"].as_u64().unwrap() > 100 && !v["has_pose"].as_bool().unwrap());
     // every exported tensor equals the checkpoint's, and none of the network's is left out

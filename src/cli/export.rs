@@ -4,18 +4,25 @@
 //! - safetensors: the forecaster's variables with pdcast's names (PoseNet, a training-only
 //!   network, is left out) and a metadata header: model name, resolved config, label set.
 //! - torchscript: the inference forward traced from a frozen copy of the model (tracing cannot
-//!   capture tensors that require grad): input `frames` `[B, T, 3, H, W]` in [0, 1] at the
-//!   config's feed size (the Oracle: the K target frames `[B, K, 3, H, W]`); one output (TorchScript methods return a single value)
-//!   `[B, K, C + 4, H, W]`: for horizon k (in `data.horizons` order) channels `0..C` are the
-//!   semantic logits, `C` the centre heatmap, `C+1..C+3` the offsets (dy, dx) and `C+3` the depth
-//!   in metres. Shapes are fixed at trace time (the dense Swin padding is computed from them), so
-//!   the module serves the traced feed size.
+//!   capture tensors that require grad), three modules:
+//!   - `FILE`: input `frames` `[B, T, 3, H, W]` in [0, 1] at the config's feed size (the Oracle:
+//!     the K target frames `[B, K, 3, H, W]`); one output (TorchScript methods return a single
+//!     value) `[B, K, C + 4, H, W]`: for horizon k (in `data.horizons` order) channels `0..C` are
+//!     the semantic logits, `C` the centre heatmap, `C+1..C+3` the offsets (dy, dx) and `C+3`
+//!     the depth in metres;
+//!   - the streaming split (docs/architecture.md, "Streaming"): `<stem>.encoder.pt`, every frame
+//!     on its own, `[N, 3, H, W]` -> `[N, D]` (its encoder maps flattened and concatenated,
+//!     [`pack_features`]), and `<stem>.forecaster.pt`, the rest on the features of a window,
+//!     `[B, T, D]` -> the same `[B, K, C + 4, H, W]`; a deployment caches one `[D]` row per frame.
+//!
+//!   The batch size is free (every reshape keeps it as -1); the feed size is fixed at trace time
+//!   (the dense Swin padding and the window grid are computed from it).
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use tch::{CModule, Kind, Tensor};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,8 +41,9 @@ pub struct ExportArgs {
     /// output file
     #[arg(long)]
     pub out: PathBuf,
-    /// batch size of the traced TorchScript input
-    #[arg(long, default_value_t = 1)]
+    /// batch size of the example the TorchScript modules are traced on (they serve any batch
+    /// size; the feed size is fixed)
+    #[arg(long, default_value_t = 2)]
     pub batch: i64,
 }
 
@@ -80,34 +88,105 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 FrameInput::Past => task.model.past_frames(),
                 FrameInput::Targets => cfg.data.horizons.len() as i64,
             };
-            let example = Tensor::rand(
-                [args.batch, t, 3, h as i64, w as i64],
-                (Kind::Float, task.vs.device()),
-            );
+            if args.batch < 1 {
+                bail!("--batch: must be at least 1, got {}", args.batch);
+            }
+            let opts = (Kind::Float, task.vs.device());
+            let example = Tensor::rand([args.batch, t, 3, h as i64, w as i64], opts);
             let horizons = cfg.data.horizons.clone();
             let (min_d, max_d) = task.model.depth_range();
-            let model = &task.model;
-            let mut forward = |inputs: &[Tensor]| -> Vec<Tensor> {
-                let out = model.forward_t(&inputs[0], &horizons, false);
+            let model = task.model.as_ref();
+            // per-frame features: their shapes fix the packed layout of the split modules
+            let shapes: Vec<[i64; 3]> = tch::no_grad(|| {
+                model
+                    .encode_frames(&example.select(1, 0), false)
+                    .iter()
+                    .map(|f| {
+                        let s = f.size();
+                        [s[1], s[2], s[3]]
+                    })
+                    .collect()
+            });
+            let whole = trace(&[example.shallow_clone()], &mut |x: &[Tensor]| {
+                let out = model.forward_t(&x[0], &horizons, false);
                 vec![pack_outputs(&out, &horizons, min_d, max_d)]
-            };
-            let module = CModule::create_by_tracing("pdcast", "forward", &[example], &mut forward)
-                .map_err(|e| anyhow!("tracing the model: {e}"))?;
-            let tmp = crate::util::temp_path(&args.out);
-            module
-                .save(&tmp)
-                .map_err(|e| anyhow!("saving TorchScript: {e}"))?;
-            std::fs::rename(&tmp, &args.out)
-                .with_context(|| format!("writing {}", args.out.display()))?;
+            })?;
+            let frames = example.flatten(0, 1);
+            let encoder = trace(&[frames.shallow_clone()], &mut |x: &[Tensor]| {
+                vec![pack_features(&model.encode_frames(&x[0], false))]
+            })?;
+            let feats = tch::no_grad(|| pack_features(&model.encode_frames(&frames, false)))
+                .unflatten(0, [args.batch, t]);
+            let forecaster = trace(&[feats], &mut |x: &[Tensor]| {
+                let maps = unpack_features(&x[0], &shapes);
+                let out = model.forward_encoded(&maps, &horizons, false);
+                vec![pack_outputs(&out, &horizons, min_d, max_d)]
+            })?;
+            let (enc_path, fc_path) = split_paths(&args.out);
+            for (m, path) in [
+                (&whole, &args.out),
+                (&encoder, &enc_path),
+                (&forecaster, &fc_path),
+            ] {
+                let tmp = crate::util::temp_path(path);
+                m.save(&tmp)
+                    .map_err(|e| anyhow!("saving TorchScript {}: {e}", path.display()))?;
+                std::fs::rename(&tmp, path)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            let d: i64 = shapes.iter().map(|s| s[0] * s[1] * s[2]).sum();
             println!(
-                "exported TorchScript to {} (input [{}, {t}, 3, {h}, {w}]; output [B, K, C+4, H, W] for horizons {:?}: semantic, center, offset, depth)",
+                "exported TorchScript to {} (input [B, {t}, 3, {h}, {w}], any B; output [B, K, C+4, H, W] \
+                 for horizons {:?}: semantic, center, offset, depth) and the streaming split: {} \
+                 ([N, 3, {h}, {w}] -> per-frame features [N, {d}]) and {} ([B, {t}, {d}] -> [B, K, C+4, H, W])",
                 args.out.display(),
-                args.batch,
-                horizons
+                horizons,
+                enc_path.display(),
+                fc_path.display()
             );
         }
     }
     Ok(())
+}
+
+/// Traces `f` on `inputs` into a module whose `forward` it becomes.
+fn trace(inputs: &[Tensor], f: &mut dyn FnMut(&[Tensor]) -> Vec<Tensor>) -> Result<CModule> {
+    CModule::create_by_tracing("pdcast", "forward", inputs, &mut |x: &[Tensor]| f(x))
+        .map_err(|e| anyhow!("tracing the model: {e}"))
+}
+
+/// The files of the streaming split beside `out`: `<stem>.encoder.pt`, `<stem>.forecaster.pt`.
+pub fn split_paths(out: &Path) -> (PathBuf, PathBuf) {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "model".into());
+    (
+        out.with_file_name(format!("{stem}.encoder.pt")),
+        out.with_file_name(format!("{stem}.forecaster.pt")),
+    )
+}
+
+/// Per-frame feature maps `[N, C_i, H_i, W_i]` as one `[N, D]` row per frame (D = Σ C_i·H_i·W_i,
+/// maps in order, each flattened C-major): a TorchScript method returns one tensor.
+pub fn pack_features(maps: &[Tensor]) -> Tensor {
+    let flat: Vec<Tensor> = maps.iter().map(|m| m.flatten(1, -1)).collect();
+    Tensor::cat(&flat, 1)
+}
+
+/// The inverse of [`pack_features`] for windows: `[B, T, D]` -> per map `[B, T, C_i, H_i, W_i]`.
+pub fn unpack_features(packed: &Tensor, shapes: &[[i64; 3]]) -> Vec<Tensor> {
+    let t = packed.size()[1];
+    let mut at = 0;
+    shapes
+        .iter()
+        .map(|&[c, h, w]| {
+            let n = c * h * w;
+            let m = packed.narrow(2, at, n).reshape([-1, t, c, h, w]);
+            at += n;
+            m
+        })
+        .collect()
 }
 
 /// The exported output layout: `[B, K, C + 4, H, W]` (see the module doc).

@@ -1,7 +1,9 @@
-"""Check pdcast exports from Python: the TorchScript module loads with torch.jit.load and
-reproduces the Rust forward on a fixture; the safetensors export carries the metadata and, tensor
-for tensor, the weights of the checkpoint it was exported from (`model.<name>` there; PoseNet
-left out).
+"""Check pdcast exports from Python: the TorchScript modules load with torch.jit.load and
+reproduce the Rust forward on a fixture at batch 1 and 3 (`frames_b{1,3}` -> `outputs_b{1,3}`):
+the whole module MODEL.pt, and the streaming split MODEL.encoder.pt (each frame alone ->
+[N, D]) followed by MODEL.forecaster.pt ([B, T, D] -> outputs); the safetensors export carries the
+metadata and, tensor for tensor, the weights of the checkpoint it was exported from
+(`model.<name>` there; PoseNet left out).
 
 Usage: check_export.py MODEL.pt MODEL.safetensors FIXTURE.safetensors CHECKPOINT.safetensors
   -> JSON on stdout
@@ -17,10 +19,22 @@ from safetensors.torch import load_file
 def main() -> None:
     ts_path, st_path, fixture_path, ckpt_path = sys.argv[1:5]
     fx = load_file(fixture_path)
-    module = torch.jit.load(ts_path)
+    whole = torch.jit.load(ts_path)
+    stem = ts_path[:-3] if ts_path.endswith(".pt") else ts_path
+    encoder = torch.jit.load(stem + ".encoder.pt")
+    forecaster = torch.jit.load(stem + ".forecaster.pt")
+    diff, shape = {}, {}
     with torch.no_grad():
-        got = module(fx["frames"])
-    diff = (got - fx["outputs"]).abs().max().item()
+        for b in (1, 3):
+            frames, want = fx[f"frames_b{b}"], fx[f"outputs_b{b}"]
+            got = whole(frames)
+            diff[f"whole_b{b}"] = (got - want).abs().max().item()
+            shape[f"whole_b{b}"] = list(got.shape)
+            n, t = frames.shape[:2]
+            feats = encoder(frames.flatten(0, 1))  # [N*T, D], one row per frame
+            got = forecaster(feats.view(n, t, -1))
+            diff[f"split_b{b}"] = (got - want).abs().max().item()
+            shape[f"split_b{b}"] = list(got.shape)
     with safe_open(st_path, framework="pt") as f:
         meta = f.metadata()
         names = list(f.keys())
@@ -31,7 +45,7 @@ def main() -> None:
                  if n not in ckpt or ckpt[n].shape != t.shape or not torch.equal(ckpt[n], t)]
     print(json.dumps({
         "max_abs_diff": diff,
-        "shape": list(got.shape),
+        "shape": shape,
         "model": meta.get("model"),
         "label_set": meta.get("label_set"),
         "tensors": len(names),
