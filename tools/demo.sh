@@ -23,5 +23,12 @@ $BIN eval --config configs/smoke.yaml --checkpoint "$CKPT" --out "$EVAL"
 FRAMES_DIR=$(ls -d data/synthetic/kitti360/data_2d_raw/*/image_00/data_rect | head -n 1)
 mapfile -t FRAMES < <(ls "$FRAMES_DIR"/*.png | sort | sed -n '11,14p')
 $BIN predict --config configs/smoke.yaml --checkpoint "$CKPT" --frames "${FRAMES[@]}" --out "$PRED"
+# --- streaming (issue 14): the first 16 frames of the validation sequence as a video, each
+# frame encoded once; the GIF shows the tree's GT next to every forecast.
+STREAM=$OUT/stream
+VAL_DIR=$(ls -d data/synthetic/kitti360/data_2d_raw/*/image_00/data_rect | tail -n 1)
+mapfile -t VIDEO < <(ls "$VAL_DIR"/*.png | sort | head -n 16)
+$BIN stream --config configs/smoke.yaml --checkpoint "$CKPT" --frames "${VIDEO[@]}" --out "$STREAM"
 echo "demo: report    $EVAL/report.md (metrics in $EVAL/metrics.json)"
 echo "demo: pictures  $PRED/grid.png (per-horizon PNGs in $PRED/t+*/)"
+echo "demo: video     $STREAM/stream.gif (per-step PNGs in $STREAM/t+*/)"
