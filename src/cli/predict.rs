@@ -17,21 +17,20 @@ use crate::model::task::FrameInput;
 use crate::util::atomic_write;
 use crate::viz::{labelled_grid, Column};
 use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
+/// What `predict` and `stream` share: the model, the feed and the output folder.
 #[derive(clap::Args, Debug)]
-pub struct PredictArgs {
-    /// config giving the feed size (`data.resize`) and the horizons (`data.horizons`)
+pub struct ForecastRunArgs {
+    /// config giving the feed size (`data.resize`) and the horizons (`data.horizons`); for
+    /// `stream` also the dataset whose GT it shows
     #[arg(long)]
     pub config: PathBuf,
     /// checkpoint of a run
     #[arg(long)]
     pub checkpoint: PathBuf,
-    /// the past frames t-3 .. t, oldest first (PNG or JPEG, all the same size); when more are
-    /// given than the model reads, the newest ones are used
-    #[arg(long, num_args = 1.., required = true)]
-    pub frames: Vec<PathBuf>,
     /// output folder
     #[arg(long)]
     pub out: PathBuf,
@@ -41,13 +40,29 @@ pub struct PredictArgs {
     pub stuff_area: Option<i64>,
 }
 
-/// Loads the checkpoint of `predict` / `stream`: the feed config and a model that forecasts
-/// from past frames (the Oracle, which reads the targets themselves, is refused).
+#[derive(clap::Args, Debug)]
+pub struct PredictArgs {
+    #[command(flatten)]
+    pub run: ForecastRunArgs,
+    /// the past frames t-3 .. t, oldest first (PNG or JPEG, all the same size); when more are
+    /// given than the model reads, the newest ones are used
+    #[arg(long, num_args = 1.., required = true)]
+    pub frames: Vec<PathBuf>,
+}
+
+/// Loads the checkpoint of `predict` / `stream`: the feed config (with `sets` applied), its
+/// post-processing and a model that forecasts from past frames (the Oracle, which reads the
+/// targets themselves, is refused).
 pub(crate) fn load_forecaster(
-    config: &Path,
+    a: &ForecastRunArgs,
     sets: &[String],
-    checkpoint: &Path,
-) -> Result<(Config, Config, crate::model::task::ForecastTask)> {
+) -> Result<(
+    Config,
+    PostProcessConfig,
+    Config,
+    crate::model::task::ForecastTask,
+)> {
+    let (config, checkpoint) = (&a.config, &a.checkpoint);
     let feed = Config::load(config, sets)?;
     if !checkpoint.is_file() {
         bail!("{}: no such checkpoint file", checkpoint.display());
@@ -61,17 +76,12 @@ pub(crate) fn load_forecaster(
             cfg.model.name
         );
     }
-    Ok((feed, cfg, task))
-}
-
-/// The post-processing of `predict` / `stream`: the feed config's, `stuff_area` overridden.
-pub(crate) fn post_config(feed: &Config, stuff_area: Option<i64>) -> Result<PostProcessConfig> {
     let post = PostProcessConfig {
-        stuff_area: stuff_area.unwrap_or(feed.postprocess.stuff_area),
+        stuff_area: a.stuff_area.unwrap_or(feed.postprocess.stuff_area),
         ..feed.postprocess
     };
     post.validate().context("--stuff-area")?;
-    Ok(post)
+    Ok((feed, post, cfg, task))
 }
 
 /// One input image at feed size: `[3, H, W]` f32 in [0, 1], and its native (H, W).
@@ -107,9 +117,29 @@ pub(crate) fn check_same_size(
     Ok(())
 }
 
+/// Writes the PNG pair of every horizon (below) and returns the picture's columns.
+pub(crate) fn write_horizons(
+    out: &Path,
+    horizons: &[i64],
+    stem: &str,
+    fc: &BTreeMap<i64, Forecast>,
+    native: (usize, usize),
+    labels: LabelSet,
+) -> Result<Vec<Column>> {
+    horizons
+        .iter()
+        .map(|&h| {
+            let f = fc
+                .get(&h)
+                .with_context(|| format!("the model gave no output for horizon {h}"))?;
+            write_horizon(out, h, stem, f, native, labels)
+        })
+        .collect()
+}
+
 /// Writes the PNG pair of one horizon at the native resolution (docs/formats.md:
 /// `OUT/t+Δ/<stem>_{panoptic,depth}.png`) and returns the picture column (feed size, CPU).
-pub(crate) fn write_horizon(
+fn write_horizon(
     out: &Path,
     h: i64,
     stem: &str,
@@ -152,7 +182,7 @@ pub(crate) fn stem_of(path: &Path) -> String {
 
 pub fn run(args: &PredictArgs) -> Result<()> {
     let _g = tch::no_grad_guard();
-    let (feed, cfg, task) = load_forecaster(&args.config, &[], &args.checkpoint)?;
+    let (feed, post, cfg, task) = load_forecaster(&args.run, &[])?;
     let t = task.model.past_frames() as usize;
     if args.frames.len() < t {
         bail!(
@@ -176,24 +206,17 @@ pub fn run(args: &PredictArgs) -> Result<()> {
     let images = Tensor::stack(&frames, 0).unsqueeze(0).to_device(dev); // [1, T, 3, H, W]
     let horizons = feed.data.horizons.clone();
     let labels = cfg.data.label_set;
-    let post = post_config(&feed, args.stuff_area)?;
     let out = forecast(task.model.as_ref(), &images, &horizons, labels, &post);
     let stem = stem_of(&used[t - 1]);
-    let mut cols = vec![];
-    for h in &horizons {
-        let f = out
-            .get(h)
-            .with_context(|| format!("the model gave no output for horizon {h}"))?;
-        cols.push(write_horizon(&args.out, *h, &stem, f, native, labels)?);
-    }
+    let cols = write_horizons(&args.run.out, &horizons, &stem, &out, native, labels)?;
     let grid = labelled_grid(&frames, &cols, labels, task.model.depth_range());
     let pic = crate::viz::to_picture("grid", &grid)?;
-    let grid_path = args.out.join("grid.png");
+    let grid_path = args.run.out.join("grid.png");
     atomic_write(&grid_path, &encode_rgb8(pic.height, pic.width, &pic.rgb)?)?;
     println!(
         "predict: horizons {:?} -> {}/t+Δ/{stem}{{{PANOPTIC_SUFFIX},{DEPTH_SUFFIX}}}; picture {}",
         horizons,
-        args.out.display(),
+        args.run.out.display(),
         grid_path.display()
     );
     Ok(())

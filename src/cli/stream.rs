@@ -10,7 +10,7 @@
 //! dataset has the window as a sample, the picture shows the real frame t+Δ, its GT panoptic
 //! map and its GT depth next to the forecast of that frame.
 use super::predict::{
-    check_same_size, load_forecaster, post_config, read_feed_frame, stem_of, write_horizon,
+    check_same_size, load_forecaster, read_feed_frame, stem_of, write_horizons, ForecastRunArgs,
 };
 use crate::config::Config;
 use crate::data::batch::{collate, Batch};
@@ -28,25 +28,14 @@ use tch::{Device, Tensor};
 
 #[derive(clap::Args, Debug)]
 pub struct StreamArgs {
-    /// config giving the feed size (`data.resize`), the horizons and, for GT, the dataset
-    #[arg(long)]
-    pub config: PathBuf,
-    /// checkpoint of a run
-    #[arg(long)]
-    pub checkpoint: PathBuf,
+    #[command(flatten)]
+    pub run: ForecastRunArgs,
     /// the video: one folder (its PNG / JPEG files in name order) or the frame files in order
     #[arg(long, num_args = 1.., required = true)]
     pub frames: Vec<PathBuf>,
-    /// output folder
-    #[arg(long)]
-    pub out: PathBuf,
     /// override a key of the config: --set data.root=DIR (repeatable)
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// stuff segments below this many pixels become void; default: the config's
-    /// `postprocess.stuff_area`
-    #[arg(long)]
-    pub stuff_area: Option<i64>,
     /// how long the GIF shows each step, in milliseconds
     #[arg(long, default_value_t = 250)]
     pub gif_delay_ms: u32,
@@ -175,7 +164,7 @@ fn pad_to_common(pics: &mut [Picture]) {
 
 pub fn run(args: &StreamArgs) -> Result<()> {
     let _g = tch::no_grad_guard();
-    let (feed, cfg, task) = load_forecaster(&args.config, &args.set, &args.checkpoint)?;
+    let (feed, post, cfg, task) = load_forecaster(&args.run, &args.set)?;
     let files = frame_files(&args.frames)?;
     let k = task.model.past_frames() as usize;
     if files.len() < k {
@@ -186,7 +175,6 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     }
     let horizons = feed.data.horizons.clone();
     let labels = cfg.data.label_set;
-    let post = post_config(&feed, args.stuff_area)?;
     let gt = GtIndex::open(&feed);
     let model = task.model.as_ref();
     let dev = task.vs.device();
@@ -218,13 +206,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         let tw = Instant::now();
         t_fc += (tw - ts).as_secs_f64();
         let stem = stem_of(path);
-        let mut cols = vec![];
-        for h in &horizons {
-            let f = out
-                .get(h)
-                .with_context(|| format!("the model gave no output for horizon {h}"))?;
-            cols.push(write_horizon(&args.out, *h, &stem, f, native, labels)?);
-        }
+        let mut cols = write_horizons(&args.run.out, &horizons, &stem, &out, native, labels)?;
         if let Some(b) = gt.as_ref().map(|g| g.sample(path)).transpose()?.flatten() {
             add_gt(&mut cols, &b);
             with_gt += 1;
@@ -237,7 +219,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     let steps = pictures.len();
     let secs = t0.elapsed().as_secs_f64();
     pad_to_common(&mut pictures);
-    let gif = args.out.join("stream.gif");
+    let gif = args.run.out.join("stream.gif");
     let tg = Instant::now();
     write_gif(&gif, &pictures, args.gif_delay_ms)?;
     let t_gif = tg.elapsed().as_secs_f64();
@@ -247,7 +229,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
          -> {}/t+Δ/; GT shown for {with_gt} steps; animation {}",
         files.len(),
         horizons,
-        args.out.display(),
+        args.run.out.display(),
         gif.display()
     );
     Ok(())
