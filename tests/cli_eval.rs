@@ -226,6 +226,14 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
     // eval: both rows, every horizon, the baseline equal to the model at t+0
     let out = d.join("eval");
     let j = common::eval_json(&cfg, &[&ckpt], &out, 2, &["--save-predictions"]);
+    // the labelled picture of the first sample, with the frame, GT panoptic and GT depth rows
+    let pic = image::open(out.join("grid.png")).unwrap();
+    assert!(
+        pic.width() > 4 * 384 && pic.height() > 6 * 128,
+        "{}x{}",
+        pic.width(),
+        pic.height()
+    );
     for h in ["t+0", "t+1", "t+3", "t+5"] {
         for row in [&j, &j["last_seen_frame"]] {
             let x = &row["horizons"][h];

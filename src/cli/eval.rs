@@ -7,10 +7,13 @@ use super::score::write_outputs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
 use crate::metrics::depth::DepthConfig;
-use crate::metrics::evaluate::{evaluate, EvalOptions};
+use crate::metrics::evaluate::{evaluate, EvalOptions, EvalSample};
 use crate::metrics::report::markdown;
+use crate::metrics::score::encode_rgb8;
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
+use crate::util::atomic_write;
+use crate::viz::{labelled_grid, to_picture, Column};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::path::PathBuf;
@@ -64,6 +67,8 @@ struct Row {
     model: String,
     outcome: crate::metrics::evaluate::EvalOutcome,
     median_scaling: bool,
+    /// the model's (min, max) depth, for the picture's colour bar
+    depth_range: (f64, f64),
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -160,6 +165,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             model,
             outcome,
             median_scaling,
+            depth_range: task.model.depth_range(),
         });
     }
     let first = &rows[0];
@@ -211,11 +217,48 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
     }
     let md_path = write_outputs(&out.join("metrics.json"), &j, &md)?;
+    // the labelled picture of the first validation sample, one per checkpoint
+    let mut pictures = vec![];
+    for (k, r) in rows.iter().enumerate() {
+        let Some(s) = &r.outcome.first else { continue };
+        let path = if several {
+            out.join(format!("grid-{k}-{}.png", r.model))
+        } else {
+            out.join("grid.png")
+        };
+        write_picture(&path, s, data_cfg.data.label_set, r.depth_range)?;
+        pictures.push(path.display().to_string());
+    }
     print!("{md}");
     println!(
-        "eval: report {} and {}",
+        "eval: report {} and {}; pictures of the first sample: {}",
         md_path.display(),
-        out.join("metrics.json").display()
+        out.join("metrics.json").display(),
+        pictures.join(", ")
     );
     Ok(())
+}
+
+/// The labelled picture (inputs, GT and forecast per horizon) of one evaluated sample.
+fn write_picture(
+    path: &std::path::Path,
+    s: &EvalSample,
+    labels: crate::data::labels::LabelSet,
+    depth_range: (f64, f64),
+) -> Result<()> {
+    let cols: Vec<Column> = (0..s.horizons.len())
+        .map(|i| Column {
+            horizon: s.horizons[i],
+            panoptic: s.panoptic[i].shallow_clone(),
+            depth: s.depth[i].shallow_clone(),
+            gt_image: Some(s.gt_image[i].shallow_clone()),
+            gt_panoptic: s.gt_panoptic[i].as_ref().map(|t| t.shallow_clone()),
+            gt_depth: Some(s.gt_depth[i].shallow_clone()),
+        })
+        .collect();
+    let pic = to_picture(
+        "grid",
+        &labelled_grid(&s.inputs, &cols, labels, depth_range),
+    )?;
+    atomic_write(path, &encode_rgb8(pic.height, pic.width, &pic.rgb)?)
 }

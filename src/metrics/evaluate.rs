@@ -7,7 +7,7 @@ use super::postprocess::{panoptic_fusion, PanopticPrediction};
 use super::score::write_frame_pngs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
-use crate::data::batch::collate;
+use crate::data::batch::{collate, Batch};
 use crate::data::labels::LabelSet;
 use crate::data::loader::{Loader, LoaderState};
 use crate::data::pipeline::{build_shared, loader_options, Role};
@@ -38,12 +38,55 @@ pub struct EvalOptions {
 }
 
 /// Scores of a model and of its last-seen-frame baseline.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct EvalOutcome {
     pub model: ForecastReport,
     pub last_seen: ForecastReport,
     pub samples: usize,
     pub seconds: f64,
+    /// the first validation sample, for `eval`'s picture
+    pub first: Option<EvalSample>,
+}
+
+/// One validation sample as the labelled picture shows it (`[3, H, W]` frames in [0, 1],
+/// `[H, W]` panoptic maps, `[1, H, W]` depth in metres; on the CPU), per scored horizon.
+#[derive(Debug)]
+pub struct EvalSample {
+    pub inputs: Vec<Tensor>,
+    pub horizons: Vec<i64>,
+    pub panoptic: Vec<Tensor>,
+    pub depth: Vec<Tensor>,
+    pub gt_image: Vec<Tensor>,
+    pub gt_panoptic: Vec<Option<Tensor>>,
+    pub gt_depth: Vec<Tensor>,
+}
+
+impl EvalSample {
+    /// Sample 0 of `b` with the forecasts `out` of its horizons.
+    fn new(b: &Batch, out: &BTreeMap<i64, Forecast>) -> Self {
+        let cpu = |t: Tensor| t.to_device(tch::Device::Cpu);
+        let imgs = b.images.get(0);
+        let mut s = Self {
+            inputs: (0..imgs.size()[0]).map(|i| cpu(imgs.get(i))).collect(),
+            horizons: vec![],
+            panoptic: vec![],
+            depth: vec![],
+            gt_image: vec![],
+            gt_panoptic: vec![],
+            gt_depth: vec![],
+        };
+        for (k, t) in b.targets.iter().enumerate() {
+            let f = &out[&t.horizon];
+            s.horizons.push(t.horizon);
+            s.panoptic.push(cpu(f.panoptic.panoptic.get(0)));
+            s.depth.push(cpu(f.depth.get(0)));
+            s.gt_image.push(cpu(b.target_image(k).get(0)));
+            s.gt_panoptic
+                .push(t.panoptic.as_ref().map(|p| cpu(p.panoptic.get(0))));
+            s.gt_depth.push(cpu(t.depth.get(0)));
+        }
+        s
+    }
 }
 
 /// What a forecaster predicts for one horizon, post-processed.
@@ -132,6 +175,7 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
     let dev = task.vs.device();
     let mut samples = 0usize;
     let mut cache = opts.feature_cache.then(FeatureCache::new);
+    let mut first = None;
     for batch in loader.epoch(LoaderState::default()) {
         let mut batch = batch?;
         if opts.max_samples > 0 {
@@ -157,6 +201,9 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
             ),
             None => forecast(model, &frames, &wanted, labels, &opts.post),
         };
+        if first.is_none() {
+            first = Some(EvalSample::new(&b, &out));
+        }
         let last = &out[&0];
         for t in &b.targets {
             let gt = t.panoptic.as_ref().map(|p| &p.panoptic);
@@ -192,5 +239,6 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
         last_seen: last_m.compute(),
         samples,
         seconds: t0.elapsed().as_secs_f64(),
+        first,
     })
 }
