@@ -9,7 +9,9 @@ pub mod photometric;
 pub mod smoothness;
 pub mod supervised_depth;
 
-pub use panoptic::{bootstrapped_cross_entropy, center_loss, offset_loss, HardPixelMining};
+pub use panoptic::{
+    bootstrapped_cross_entropy, center_loss, offset_loss, HardPixelMining, MinedHorizons,
+};
 pub use photometric::{
     multiscale_photometric_loss, multiscale_photometric_loss_grouped, PhotometricConfig,
     PhotometricInputs, PhotometricLosses,

@@ -20,6 +20,20 @@ pub struct HardPixelMining {
     pub min_pixels: i64,
     /// label that contributes no loss; 255 (Cityscapes / CoDEPS void)
     pub ignore_index: i64,
+    /// which horizons are mined: `all` (default; the paper's bootstrapped loss at every Δ) or
+    /// `current` (Δ = 0 only; future frames average all their pixels). The hard pixels of a
+    /// future frame are its unpredictable ones, and mining them drags the forecasts below the
+    /// last-seen frame (docs/results.md, "Hard-pixel mining erases the far forecasts")
+    pub horizons: MinedHorizons,
+}
+
+/// `loss.hard_pixel_mining.horizons`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MinedHorizons {
+    #[default]
+    All,
+    Current,
 }
 
 impl Default for HardPixelMining {
@@ -28,6 +42,22 @@ impl Default for HardPixelMining {
             top_k_ratio: 0.2,
             min_pixels: 0,
             ignore_index: 255,
+            horizons: MinedHorizons::All,
+        }
+    }
+}
+
+impl HardPixelMining {
+    /// The mining of horizon Δ: itself, or the plain mean over all pixels where
+    /// `horizons: current` and Δ ≠ 0.
+    pub fn for_horizon(&self, delta: i64) -> HardPixelMining {
+        if self.horizons == MinedHorizons::Current && delta != 0 {
+            HardPixelMining {
+                top_k_ratio: 1.0,
+                ..self.clone()
+            }
+        } else {
+            self.clone()
         }
     }
 }
@@ -148,6 +178,17 @@ pub fn offset_loss(pred: &Tensor, target: &Tensor, weights: Option<&Tensor>) -> 
 mod tests {
     use super::*;
     use tch::Device;
+
+    #[test]
+    fn current_horizon_mining_leaves_future_frames_unmined() {
+        let m = HardPixelMining::default();
+        assert_eq!(m.for_horizon(3), m, "`all` mines every horizon");
+        let cur: HardPixelMining = serde_yaml::from_str("horizons: current").unwrap();
+        assert_eq!(cur.for_horizon(0).top_k_ratio, 0.2);
+        assert_eq!(cur.for_horizon(1).top_k_ratio, 1.0);
+        assert_eq!(cur.for_horizon(5).ignore_index, 255);
+        assert!(serde_yaml::from_str::<HardPixelMining>("horizons: future").is_err());
+    }
 
     #[test]
     fn top_k_keeps_the_hardest_pixels() {

@@ -412,7 +412,7 @@ impl ForecastTask {
                     &o.semantic,
                     &p.semantic,
                     Some(&p.semantic_weights),
-                    &self.loss.hard_pixel_mining,
+                    &self.loss.hard_pixel_mining.for_horizon(t.horizon),
                 )?;
                 let weighted = self.loss.instance_reduction == InstanceReduction::Weighted;
                 let lc = center_loss(&o.center, &p.center, weighted.then_some(&p.center_weights))?;
