@@ -151,4 +151,6 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = bench(&work, &results, &["--scale", "-1"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
+    // the work folder holds four models' checkpoints (about 3 GB): do not leave it behind
+    std::fs::remove_dir_all(&dir).unwrap();
 }
