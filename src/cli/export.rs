@@ -96,27 +96,25 @@ pub fn run(args: &ExportArgs) -> Result<()> {
             let horizons = cfg.data.horizons.clone();
             let (min_d, max_d) = task.model.depth_range();
             let model = task.model.as_ref();
-            // per-frame features: their shapes fix the packed layout of the split modules
-            let shapes: Vec<[i64; 3]> = tch::no_grad(|| {
-                model
-                    .encode_frames(&example.select(1, 0), false)
-                    .iter()
-                    .map(|f| {
-                        let s = f.size();
-                        [s[1], s[2], s[3]]
-                    })
-                    .collect()
-            });
+            // the example's per-frame features: the forecaster's trace input, and their shapes
+            // fix the packed layout of the split modules
+            let frames = example.flatten(0, 1);
+            let maps = tch::no_grad(|| model.encode_frames(&frames, false));
+            let shapes: Vec<[i64; 3]> = maps
+                .iter()
+                .map(|f| {
+                    let s = f.size();
+                    [s[1], s[2], s[3]]
+                })
+                .collect();
             let whole = trace(&[example.shallow_clone()], &mut |x: &[Tensor]| {
                 let out = model.forward_t(&x[0], &horizons, false);
                 vec![pack_outputs(&out, &horizons, min_d, max_d)]
             })?;
-            let frames = example.flatten(0, 1);
             let encoder = trace(&[frames.shallow_clone()], &mut |x: &[Tensor]| {
                 vec![pack_features(&model.encode_frames(&x[0], false))]
             })?;
-            let feats = tch::no_grad(|| pack_features(&model.encode_frames(&frames, false)))
-                .unflatten(0, [args.batch, t]);
+            let feats = pack_features(&maps).unflatten(0, [args.batch, t]);
             let forecaster = trace(&[feats], &mut |x: &[Tensor]| {
                 let maps = unpack_features(&x[0], &shapes);
                 let out = model.forward_encoded(&maps, &horizons, false);
