@@ -86,7 +86,8 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             assert_eq!(row(&md, heading, name).len(), 14, "{heading} {name}");
         }
     }
-    // the table is the eval's metrics.json (PDCast first, its last-seen row beside it)
+    // the table is the eval's metrics.json (PDCast first; the last-seen row is the Oracle's
+    // frame-t prediction copied forward, as the paper's row)
     let j: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(work.join("eval/bench/final/metrics.json")).unwrap(),
     )
@@ -99,6 +100,12 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         .map(|r| r["model"].as_str().unwrap())
         .collect();
     assert_eq!(models, ["codeps_plus", "depth_ps_plus", "oracle"]);
+    assert_eq!(j["last_seen"]["source"], "oracle");
+    assert_eq!(
+        j["last_seen"]["horizons"],
+        j["rows"][2]["last_seen_frame"]["horizons"]
+    );
+    assert_ne!(j["last_seen"]["horizons"], j["last_seen_frame"]["horizons"]);
     let heading = "### After 2 steps, held-out sequences of the benchmark tree";
     let p = row(&md, heading, "PDCast");
     let l = row(&md, heading, "Last seen frame");
@@ -113,11 +120,12 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         );
         assert_eq!(
             l[1 + 3 * k],
-            want(&j["last_seen_frame"]["horizons"][h]["pdcq"]),
+            want(&j["last_seen"]["horizons"][h]["pdcq"]),
             "{h}"
         );
     }
     assert!(md.contains("### Checks (as measured)"));
+    assert!(md.contains("every model trains on the same loss, `loss` `preset: paper`, `hard_pixel_mining.top_k_ratio: 1.0`"));
     for png in ["horizons_bench.png", "horizons_seed2.png", "train_loss.png"] {
         let b = std::fs::read(dir.join("results").join(png)).unwrap();
         assert!(b.len() > 10_000 && b.starts_with(b"\x89PNG"), "{png}");

@@ -10,8 +10,9 @@ stopped; training itself resumes from its newest checkpoint with `--resume auto`
 2. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
    initialisation (`pdcast train --stop-at-step 0`) and its training run (`train.steps` ×
    BENCH_SCALE steps, the same for every model);
-3. `pdcast eval` of every model on both validation splits, PDCast first so that the
-   Last-seen-frame row is PDCast's own t+0 copied to every horizon; the same at step 0;
+3. `pdcast eval` of every model on both validation splits, PDCast first; the Last-seen-frame row
+   is the Oracle's prediction of frame t copied to every horizon (the paper's row: a single-frame
+   model applied to the last observed frame), beside each model's own t+0 copy; the same at step 0;
 4. the report: tables, checks, plots (PNG) and timings, written between the markers of the
    results page (docs/results.md by default), figures beside it.
 
@@ -153,7 +154,10 @@ class Bench:
         out = {}
         for e in evals:
             out[names[e["model"]]] = e["horizons"]
-        out[LAST_SEEN] = j["last_seen_frame"]["horizons"]
+        ls = j.get("last_seen", j["last_seen_frame"])
+        if ls.get("source", "Oracle").split(" (")[0].lower() != "oracle":
+            die(f"eval {tree} {when}: the last-seen row comes from {ls.get('source')}, not the Oracle")
+        out[LAST_SEEN] = ls["horizons"]
         return out, j
 
     def report(self):
@@ -180,7 +184,7 @@ class Bench:
             L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
             L += self.own_copy_lines(j, hs)
             L += [""]
-            checks += self.checks(rows, hs, label)
+            checks += self.checks(rows, hs, label, j)
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
                                f"after {self.steps} steps, {label}")
             L += [f"![PDC-Q and PQ against the horizon]({fig_dir.name}/horizons_{tree}.png)", ""]
@@ -247,15 +251,18 @@ class Bench:
                 f"{h[k]['pq']:.2f} | {c[k]['pq']:.2f} | {h[k]['pdcq']:.2f} | {c[k]['pdcq']:.2f}" for k in fut) + " |")
         return L
 
-    def checks(self, rows, hs, label):
+    def checks(self, rows, hs, label, j):
         fut = [h for h in hs if h != "t+0"]
         out = []
-        p, l = rows["PDCast"], rows[LAST_SEEN]
-        for k, what in [("pdcq", "PDC-Q"), ("pq", "PQ")]:
-            wins = [h for h in fut if p[h][k] > l[h][k]]
-            out.append(f"{label}: PDCast above the last seen frame in {what} at "
-                       f"{len(wins)}/{len(fut)} future horizons ({', '.join(wins) or 'none'}): "
-                       + ", ".join(f"{h} {p[h][k]:.2f} vs {l[h][k]:.2f}" for h in fut))
+        p = rows["PDCast"]
+        own = j["last_seen_frame"]["horizons"]  # PDCast is the eval's first row
+        for l, against in [(rows[LAST_SEEN], "the last seen frame (the Oracle's frame t)"),
+                           (own, "its own t+0 copied")]:
+            for k, what in [("pdcq", "PDC-Q"), ("pq", "PQ")]:
+                wins = [h for h in fut if p[h][k] > l[h][k]]
+                out.append(f"{label}: PDCast above {against} in {what} at "
+                           f"{len(wins)}/{len(fut)} future horizons ({', '.join(wins) or 'none'}): "
+                           + ", ".join(f"{h} {p[h][k]:.2f} vs {l[h][k]:.2f}" for h in fut))
         o = rows["Oracle"]
         names = {"pdcast": "PDCast", "codeps_plus": "CoDEPS(+)", "depth_ps_plus": "[Depth + PS](+)"}
         beaten = [f"{names[m]} {h}" for m in FORECASTERS for h in fut
@@ -290,11 +297,21 @@ class Bench:
             f"validation = the last max(1, N/5), never trained on) and seed {t['seed2']['seed']} "
             "(second tree, only its validation split used); default scene statistics.",
             f"- Budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser steps "
-            "of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant, loss preset `paper`, "
+            "of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant, "
             "no pretrained weights; CoDEPS decoders and PoseNet at full width in every model.",
-            f"- Last seen frame: PDCast's own t+0 forecast copied to every horizon. RMSE: median-scaled "
+            "- Loss: every model trains on the same loss, " + self.loss_line() + ".",
+            "- Last seen frame: the Oracle's prediction of frame t (the last observed frame) copied to every "
+            "horizon, the paper's row (a single-frame model on the last seen frame); each model's own t+0 "
+            "copy is in the table \"Each model against its own t+0\". RMSE: median-scaled "
             "depth error in metres (self-supervised depth); PDC-Q and PQ in %.",
         ]
+
+    def loss_line(self):
+        """The loss section shared by configs/bench/*.yaml, in words (they must agree)."""
+        texts = {m: loss_section(self.config(m)) for m, _ in MODELS}
+        if len(set(texts.values())) != 1:
+            die("configs/bench/*.yaml: the `loss:` sections differ; the budget needs one loss for every model")
+        return "`loss` " + ", ".join(f"`{kv}`" for kv in texts["pdcast"].split(", "))
 
     def timing_lines(self):
         def total(stage):
@@ -383,6 +400,30 @@ class Bench:
         fig.tight_layout()
         fig.savefig(path, dpi=100)
         plt.close(fig)
+
+
+def loss_section(path):
+    """The `loss:` block of a bench config as dotted `key: value` pairs (comments dropped)."""
+    out, stack = [], []
+    inside = False
+    for line in path.read_text().splitlines():
+        code = line.split("#", 1)[0].rstrip()
+        if not code.strip():
+            continue
+        indent = len(code) - len(code.lstrip())
+        if indent == 0:
+            inside = code.startswith("loss:")
+            stack = []
+            continue
+        if not inside:
+            continue
+        key, _, value = code.strip().partition(":")
+        stack = [(i, k) for i, k in stack if i < indent]
+        if value.strip():
+            out.append(".".join([k for _, k in stack] + [key]) + ": " + value.strip())
+        else:
+            stack.append((indent, key))
+    return ", ".join(out)
 
 
 def table_head(head):

@@ -20,7 +20,12 @@ data:
   workers: 2
   prefetch: 4
 loss:
+  # the paper's weights and terms, but the semantic cross-entropy over all pixels: the paper's
+  # bootstrapped CE (hardest 20 %) drives every forecaster below its own copy at t+3 / t+5 in this
+  # budget (docs/results.md, "Hard-pixel mining erases the far forecasts"); one loss for all models
   preset: paper
+  hard_pixel_mining:
+    top_k_ratio: 1.0
 optim:
   kind: adam
   lr: 3.0e-4

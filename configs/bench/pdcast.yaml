@@ -1,6 +1,6 @@
 # `make benchmark` (tools/benchmark.py): PDCast on the synthetic KITTI-360 benchmark tree, the
 # budget shared by every configs/bench/*.yaml: 64×192, batch 2, k = 4 past frames,
-# Δ ∈ {0, 1, 3, 5}, Adam 3e-4, `train.steps` × BENCH_SCALE optimiser steps, no pretrained weights
+# Δ ∈ {0, 1, 3, 5}, Adam 3e-4, one loss (plain CE), `train.steps` × BENCH_SCALE optimiser steps, no pretrained weights
 # (none exist here). Decoders (CoDEPS depth / semantic / instance heads) and PoseNet at full width,
 # the same in every model; the Swin trunk narrow (embed 24), as in configs/smoke.yaml.
 name: bench_pdcast
@@ -25,7 +25,12 @@ data:
   workers: 2
   prefetch: 4
 loss:
+  # the paper's weights and terms, but the semantic cross-entropy over all pixels: the paper's
+  # bootstrapped CE (hardest 20 %) drives every forecaster below its own copy at t+3 / t+5 in this
+  # budget (docs/results.md, "Hard-pixel mining erases the far forecasts"); one loss for all models
   preset: paper
+  hard_pixel_mining:
+    top_k_ratio: 1.0
 optim:
   kind: adam
   lr: 3.0e-4

@@ -1,8 +1,13 @@
 //! `pdcast eval --config CFG --checkpoint CKPT [--checkpoint CKPT2 ...] [--out DIR]`: the model of
 //! each checkpoint on the validation split of the config's data, every horizon post-processed and
-//! scored, with the last-seen-frame baseline of the first model; writes `metrics.json` (the first
-//! checkpoint's numbers at the top level, the others under `rows`) and `report.md` (one table row
-//! per checkpoint) to DIR.
+//! scored, with the last-seen-frame baseline; writes `metrics.json` (the first checkpoint's numbers
+//! at the top level, the others under `rows`, the table's last-seen row under `last_seen`) and
+//! `report.md` (one table row per checkpoint) to DIR.
+//!
+//! The table's "Last seen frame" row is the paper's: a single-frame model's prediction of the last
+//! observed frame t copied to every horizon. When an Oracle checkpoint is among the rows it is that
+//! model (its Δ = 0 output is its prediction of frame t); otherwise the first checkpoint's own t+0
+//! forecast. Every row also keeps its own t+0 copy (`last_seen_frame`).
 use super::score::write_outputs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
@@ -169,6 +174,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         });
     }
     let first = &rows[0];
+    let last_seen = rows.iter().find(|r| r.model == "oracle").unwrap_or(first);
     let mut notes: Vec<String> = rows
         .iter()
         .map(|r| {
@@ -185,14 +191,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         })
         .collect();
     notes.push(format!(
-        "data {} split `{}`; Last seen frame = the t+0 forecast of {} copied to every horizon",
-        data_cfg.data.root, data_cfg.data.val_split, first.name
+        "data {} split `{}`; Last seen frame = the t+0 prediction of {} copied to every horizon",
+        data_cfg.data.root, data_cfg.data.val_split, last_seen.name
     ));
     let mut table: Vec<(&str, &crate::metrics::forecast::ForecastReport)> = rows
         .iter()
         .map(|r| (r.name.as_str(), &r.outcome.model))
         .collect();
-    table.push(("Last seen frame", &first.outcome.last_seen));
+    table.push(("Last seen frame", &last_seen.outcome.last_seen));
     let md = markdown("pdcast eval", &table, &notes);
     let row_json = |r: &Row| {
         let mut j = r.outcome.model.to_json();
@@ -211,8 +217,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     };
     // the first checkpoint's numbers at the top level (`metrics.json` keys), the others in `rows`
     let mut j = row_json(first);
-    if several {
-        if let Some(o) = j.as_object_mut() {
+    if let Some(o) = j.as_object_mut() {
+        let mut ls = last_seen.outcome.last_seen.to_json();
+        if let Some(l) = ls.as_object_mut() {
+            l.insert("source".into(), json!(last_seen.name));
+        }
+        o.insert("last_seen".into(), ls);
+        if several {
             o.insert("rows".into(), rows[1..].iter().map(row_json).collect());
         }
     }
