@@ -137,6 +137,45 @@ pub struct TrainConfig {
     pub image_every: u64,
     /// show an indicatif progress bar when stderr is a terminal
     pub progress: bool,
+    /// training-mode BatchNorm statistics over the global batch of all ranks (SyncBatchNorm);
+    /// false = per-rank statistics, DistributedDataParallel's default
+    pub sync_batchnorm: bool,
+    /// data-parallel settings, used when launched with several ranks (torchrun)
+    pub distributed: DistConfig,
+}
+
+/// `train.distributed`: how ranks talk (docs/config.md, "Distributed training").
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistConfig {
+    /// gradient all-reduce bucket size in MiB (DDP's `bucket_cap_mb`)
+    pub bucket_mb: f64,
+    /// seconds a collective (or the rendezvous) may wait for the other ranks before the run
+    /// stops with an error naming the missing ranks
+    pub timeout_s: f64,
+    /// `auto` (NCCL for CUDA tensors when built in, else Gloo), `gloo`
+    pub backend: DistBackend,
+    /// rank 0's BatchNorm running statistics to every rank before each step (DDP's default)
+    pub broadcast_buffers: bool,
+}
+
+impl Default for DistConfig {
+    fn default() -> Self {
+        Self {
+            bucket_mb: 25.0,
+            timeout_s: 1800.0,
+            backend: DistBackend::Auto,
+            broadcast_buffers: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum DistBackend {
+    #[default]
+    Auto,
+    Gloo,
 }
 
 impl Default for TrainConfig {
@@ -156,6 +195,8 @@ impl Default for TrainConfig {
             log_every: 10,
             image_every: 0,
             progress: true,
+            sync_batchnorm: false,
+            distributed: DistConfig::default(),
         }
     }
 }
@@ -209,6 +250,13 @@ impl Config {
         }
         if t.clip_grad_norm < 0.0 {
             bail!("key `train.clip_grad_norm`: must be >= 0");
+        }
+        let d = &self.train.distributed;
+        if !(d.bucket_mb > 0.0 && d.bucket_mb.is_finite()) {
+            bail!("key `train.distributed.bucket_mb`: must be > 0");
+        }
+        if !(d.timeout_s > 0.0 && d.timeout_s.is_finite()) {
+            bail!("key `train.distributed.timeout_s`: must be > 0");
         }
         match t.best_metric.as_str() {
             "loss" => {}

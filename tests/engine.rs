@@ -142,6 +142,7 @@ fn run(
         run_dir: dir.to_path_buf(),
         resume,
         stop_at,
+        dist: None,
     };
     train(c, &task, Arc::new(Noise(13)), &opts)
 }
@@ -257,6 +258,7 @@ fn non_finite_loss_skip_and_stop() {
         run_dir: d.clone(),
         resume: Resume::No,
         stop_at: Some(4),
+        dist: None,
     };
     train(&c, &task, Arc::new(Noise(13)), &opts).unwrap();
     let text = std::fs::read_to_string(d.join("metrics.jsonl")).unwrap();
@@ -323,6 +325,7 @@ fn accumulation_equals_the_gradient_of_the_joined_batch() {
         run_dir: d.clone(),
         resume: Resume::No,
         stop_at: None,
+        dist: None,
     };
     train(&c, &task, Arc::new(Noise(13)), &opts).unwrap();
     let rec: serde_json::Value = serde_json::from_str(
@@ -344,6 +347,7 @@ fn accumulation_equals_the_gradient_of_the_joined_batch() {
             seed: c.seed,
             workers: 1,
             prefetch: 1,
+            shard: Default::default(),
         },
     );
     let mut it = loader.epoch(LoaderState::default());
@@ -396,6 +400,7 @@ fn bf16_autocast_on_cpu_trains() {
         run_dir: d.clone(),
         resume: Resume::No,
         stop_at: None,
+        dist: None,
     };
     let s = train(&c, &task, Arc::new(Noise(13)), &opts).unwrap();
     assert!(s.final_loss.unwrap().is_finite());

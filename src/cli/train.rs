@@ -1,8 +1,12 @@
 //! `pdcast train --config CFG [--set key=value]... [--run-dir DIR] [--resume auto|PATH]`.
 use crate::config::Config;
 use crate::train::trainer::{Resume, TrainOptions};
+use crate::config::DistBackend;
+use crate::train::dist::{has_nccl, DistEnv, ProcessGroup};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
@@ -25,7 +29,12 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
-    let cfg = Config::load(&args.config, &args.set)?;
+    let mut cfg = Config::load(&args.config, &args.set)?;
+    // a torchrun worker (WORLD_SIZE > 1): meet the other ranks before anything else
+    let dist = match DistEnv::from_env()? {
+        None => None,
+        Some(env) => Some(Arc::new(join(&mut cfg, &env)?)),
+    };
     let run_dir = args
         .run_dir
         .clone()
@@ -43,6 +52,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         run_dir,
         resume,
         stop_at: args.stop_at_step,
+        dist,
     };
     let summary = crate::model::registry::train(&cfg, &opts)?;
     match &summary.last_checkpoint {
@@ -54,6 +64,19 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         None => println!("trained to step {} (nothing left to do)", summary.step),
     }
     Ok(())
+}
+
+/// Join the job described by the environment; splits the CPU threads between the local ranks
+/// when neither the config nor OMP_NUM_THREADS sets them.
+fn join(cfg: &mut Config, env: &DistEnv) -> Result<ProcessGroup> {
+    if cfg.threads == 0 && std::env::var_os("OMP_NUM_THREADS").is_none() {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        cfg.threads = (cpus / env.local_world).max(1) as i32;
+    }
+    let d = &cfg.train.distributed;
+    let cuda = cfg.device.resolve()?.is_cuda();
+    let nccl = cuda && d.backend == DistBackend::Auto && has_nccl();
+    ProcessGroup::init(env, Duration::from_secs_f64(d.timeout_s), nccl)
 }
 
 fn run_name(cfg: &Config, path: &std::path::Path) -> String {

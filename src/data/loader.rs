@@ -108,6 +108,25 @@ pub struct LoaderOptions {
     pub workers: usize,
     /// batches decoded ahead of the consumer
     pub prefetch: usize,
+    /// this process's part of every batch when several ranks train together
+    pub shard: Shard,
+}
+
+/// One rank's part of each batch (DistributedSampler's role): the epoch is planned in global
+/// batches of `batch_size × world` samples, the same on every rank (same seed), and rank r takes
+/// slots `[r·batch_size, (r+1)·batch_size)` of each. The shards are disjoint, every global batch
+/// is full (drop-last), and each sample's augmentation seed is that of its global slot, so N
+/// ranks of batch b see exactly the samples, and the augmentations, of one rank of batch N·b.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub rank: usize,
+    pub world: usize,
+}
+
+impl Default for Shard {
+    fn default() -> Self {
+        Self { rank: 0, world: 1 }
+    }
 }
 
 type Job = (u64, usize, usize, Draw);
@@ -132,6 +151,10 @@ pub struct Loader<D: Dataset> {
 
 impl<D: Dataset> Loader<D> {
     pub fn new(ds: Arc<D>, opts: LoaderOptions) -> Self {
+        assert!(
+            opts.shard.world <= 1 || opts.drop_last,
+            "a sharded loader needs drop_last (every rank must get a full batch)"
+        );
         Self { ds, opts }
     }
 
@@ -144,11 +167,16 @@ impl<D: Dataset> Loader<D> {
         self.opts.prefetch.max(1)
     }
 
+    /// Samples of one global batch (all ranks together).
+    fn global_batch(&self) -> usize {
+        self.opts.batch_size * self.opts.shard.world.max(1)
+    }
+
     /// Number of batches in one epoch.
     pub fn batches_per_epoch(&self) -> usize {
         epoch_plan(
             &*self.ds,
-            self.opts.batch_size,
+            self.global_batch(),
             false,
             self.opts.drop_last,
             0,
@@ -160,14 +188,27 @@ impl<D: Dataset> Loader<D> {
     /// Decode epoch `state.epoch` from batch `state.batch` on.
     pub fn epoch(&self, state: LoaderState) -> EpochIter<D::Sample> {
         let o = &self.opts;
-        let plan = epoch_plan(
+        let global = epoch_plan(
             &*self.ds,
-            o.batch_size,
+            self.global_batch(),
             o.shuffle,
             o.drop_last,
             o.seed,
             state.epoch,
         );
+        // this rank's slots of each global batch, with their global slot numbers
+        let first = o.shard.rank * o.batch_size;
+        let plan: Vec<Vec<(usize, usize)>> = global
+            .iter()
+            .map(|b| {
+                b.iter()
+                    .copied()
+                    .enumerate()
+                    .skip(first)
+                    .take(o.batch_size)
+                    .collect()
+            })
+            .collect();
         let sizes: Vec<usize> = plan.iter().map(|b| b.len()).collect();
         let end = plan.len() as u64;
         let workers = o.workers.max(1);
@@ -204,8 +245,8 @@ impl<D: Dataset> Loader<D> {
                     return;
                 }
                 let batch_seed = derive_seed(seed, &[epoch, b, 0xBA7C]);
-                for (slot, &index) in plan[b as usize].iter().enumerate() {
-                    let sample_seed = derive_seed(seed, &[epoch, b, slot as u64, 0x5A]);
+                for (slot, &(global_slot, index)) in plan[b as usize].iter().enumerate() {
+                    let sample_seed = derive_seed(seed, &[epoch, b, global_slot as u64, 0x5A]);
                     let draw = Draw {
                         sample_seed,
                         batch_seed,
@@ -319,6 +360,7 @@ mod tests {
             seed: 7,
             workers,
             prefetch: 2,
+            shard: Shard::default(),
         }
     }
 
@@ -386,6 +428,7 @@ mod tests {
                 seed: 0,
                 workers: 2,
                 prefetch: 2,
+                shard: Shard::default(),
             },
         );
         let got: Vec<_> = l.epoch(LoaderState::default()).collect();
@@ -395,6 +438,44 @@ mod tests {
         let mut it = l.epoch(LoaderState::default());
         assert!(it.next().is_some());
         drop(it);
+    }
+
+    #[test]
+    fn shards_split_each_global_batch_with_its_seeds() {
+        struct Seeds;
+        impl Dataset for Seeds {
+            type Sample = (usize, u64, u64);
+            fn len(&self) -> usize {
+                13
+            }
+            fn get(&self, index: usize, d: Draw) -> Result<(usize, u64, u64)> {
+                Ok((index, d.sample_seed, d.batch_seed))
+            }
+        }
+        let whole = Loader::new(Arc::new(Seeds), LoaderOptions { batch_size: 4, ..opts(2) });
+        let want: Vec<Vec<_>> = whole
+            .epoch(LoaderState { epoch: 1, batch: 0 })
+            .map(|b| b.unwrap())
+            .collect();
+        let parts: Vec<Vec<Vec<_>>> = (0..2)
+            .map(|rank| {
+                let o = LoaderOptions {
+                    batch_size: 2,
+                    shard: Shard { rank, world: 2 },
+                    ..opts(1)
+                };
+                let l = Loader::new(Arc::new(Seeds), o);
+                assert_eq!(l.batches_per_epoch(), 3);
+                l.epoch(LoaderState { epoch: 1, batch: 0 })
+                    .map(|b| b.unwrap())
+                    .collect()
+            })
+            .collect();
+        assert_eq!(want.len(), 3);
+        for (b, w) in want.iter().enumerate() {
+            let joined: Vec<_> = parts[0][b].iter().chain(&parts[1][b]).copied().collect();
+            assert_eq!(&joined, w, "global batch {b}");
+        }
     }
 
     #[test]

@@ -197,6 +197,7 @@ pub fn loader_options(cfg: &DataConfig, role: Role, seed: u64) -> LoaderOptions 
         seed,
         workers: cfg.workers,
         prefetch: cfg.prefetch,
+        shard: Default::default(),
     }
 }
 

@@ -13,7 +13,7 @@
 //! `mmdet/models/mask_heads/new_semantic_head_depth.py`): unit 0 maps `in -> branch`, the others
 //! `branch -> branch`, the projection `5·branch -> out`. Names as EfficientPS:
 //! `convs.{i}.{depthwise_conv,pointwise_conv}.{conv,bn}`, `conv.{conv,bn}`.
-use crate::model::layers::batch_norm2d;
+use crate::model::layers::{batch_norm2d, BatchNorm2d};
 use tch::nn::{self, ModuleT};
 use tch::Tensor;
 
@@ -27,7 +27,7 @@ const LEAKY_SLOPE: f64 = 0.01;
 #[derive(Debug)]
 struct ConvModule {
     conv: nn::Conv<[i64; 2]>,
-    bn: nn::BatchNorm,
+    bn: BatchNorm2d,
 }
 
 impl ConvModule {

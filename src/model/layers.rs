@@ -18,14 +18,12 @@ pub enum Pad {
     Reflect,
 }
 
-/// PyTorch's `BatchNorm2d` defaults: eps 1e-5, momentum 0.1, weight 1, bias 0 (tch's default
-/// weight init is U(0,1), torchvision's and CoDEPS's is 1).
-pub fn batch_norm2d(p: nn::Path, c: i64) -> nn::BatchNorm {
-    let cfg = nn::BatchNormConfig {
-        ws_init: nn::Init::Const(1.),
-        ..Default::default()
-    };
-    nn::batch_norm2d(p, c, cfg)
+pub use super::sync_batchnorm::BatchNorm as BatchNorm2d;
+
+/// PyTorch's `BatchNorm2d(c)` (eps 1e-5, momentum 0.1, weight 1, bias 0; tch's default weight
+/// init is U(0,1), torchvision's and CoDEPS's is 1), synchronised under `train.sync_batchnorm`.
+pub fn batch_norm2d(p: nn::Path, c: i64) -> BatchNorm2d {
+    BatchNorm2d::new_2d(p, c)
 }
 
 /// PyTorch's default `nn.Conv2d` init for a layer with `fan_in` = C_in/groups·k·k inputs:
@@ -132,7 +130,7 @@ pub fn upsample_bilinear(x: &Tensor, size: [i64; 2], align_corners: bool) -> Ten
 #[derive(Debug)]
 pub struct ConvBnRelu {
     conv: nn::Conv2D,
-    bn: nn::BatchNorm,
+    bn: BatchNorm2d,
 }
 
 impl ConvBnRelu {
@@ -156,9 +154,9 @@ impl ModuleT for ConvBnRelu {
 #[derive(Debug)]
 pub struct SeparableConvBnRelu {
     depthwise: nn::Conv2D,
-    depthwise_bn: nn::BatchNorm,
+    depthwise_bn: BatchNorm2d,
     pointwise: nn::Conv2D,
-    pointwise_bn: nn::BatchNorm,
+    pointwise_bn: BatchNorm2d,
 }
 
 impl SeparableConvBnRelu {

@@ -16,6 +16,7 @@ pub mod resnet;
 pub mod st_conv;
 pub mod stream;
 pub mod swin;
+pub mod sync_batchnorm;
 pub mod swin_forecaster;
 pub mod task;
 pub mod task_decoders;

@@ -68,11 +68,26 @@ pub fn apply_init(cfg: &Config, vs: &mut nn::VarStore) -> Result<()> {
 /// Build the task of `model.name` (network + PoseNet + losses) on the configured device, with
 /// the `model.init` weights loaded. Torch is seeded first, so initialisation is reproducible.
 pub fn build_task(cfg: &Config) -> Result<ForecastTask> {
+    build_task_on(cfg, 0)
+}
+
+/// [`build_task`] on CUDA device `cuda_index` when the config's device resolves to CUDA (a
+/// distributed rank uses its LOCAL_RANK).
+pub fn build_task_on(cfg: &Config, cuda_index: usize) -> Result<ForecastTask> {
     let name = check_name(cfg)?;
     if cfg.threads > 0 {
         tch::set_num_threads(cfg.threads);
     }
-    let dev = cfg.device.resolve()?;
+    let dev = match cfg.device.resolve()? {
+        tch::Device::Cuda(_) => {
+            let n = tch::Cuda::device_count() as usize;
+            if cuda_index >= n {
+                bail!("LOCAL_RANK {cuda_index} has no CUDA device (this machine has {n})");
+            }
+            tch::Device::Cuda(cuda_index)
+        }
+        d => d,
+    };
     device::seed_torch(cfg.seed);
     let mut vs = nn::VarStore::new(dev);
     let classes = cfg.data.label_set.num_classes() as i64;
@@ -109,7 +124,7 @@ pub fn load_checkpoint_task(path: &Path, overrides: &[String]) -> Result<(Config
 
 /// Build the model and dataset a config describes and train it.
 pub fn train(cfg: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
-    let task = build_task(cfg)?;
+    let task = build_task_on(cfg, opts.dist.as_ref().map_or(0, |d| d.local_rank))?;
     let ds = build_shared(&cfg.data, Role::Train)?;
     run_training(cfg, &task, ds, opts)
 }

@@ -16,7 +16,7 @@
 use tch::nn::{self, ModuleT};
 use tch::Tensor;
 
-use super::layers::batch_norm2d;
+use super::layers::{batch_norm2d, BatchNorm2d};
 
 /// ResNet depth: the torchvision variants (`resnet18` ... `resnet152`). Variants are data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,7 +77,7 @@ fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> nn::Conv2D {
 #[derive(Debug)]
 struct Downsample {
     conv: nn::Conv2D,
-    bn: nn::BatchNorm,
+    bn: BatchNorm2d,
 }
 
 impl Downsample {
@@ -97,9 +97,9 @@ impl Downsample {
 #[derive(Debug)]
 pub struct BasicBlock {
     conv1: nn::Conv2D,
-    bn1: nn::BatchNorm,
+    bn1: BatchNorm2d,
     conv2: nn::Conv2D,
-    bn2: nn::BatchNorm,
+    bn2: BatchNorm2d,
     downsample: Option<Downsample>,
 }
 
@@ -135,11 +135,11 @@ impl ModuleT for BasicBlock {
 #[derive(Debug)]
 pub struct Bottleneck {
     conv1: nn::Conv2D,
-    bn1: nn::BatchNorm,
+    bn1: BatchNorm2d,
     conv2: nn::Conv2D,
-    bn2: nn::BatchNorm,
+    bn2: BatchNorm2d,
     conv3: nn::Conv2D,
-    bn3: nn::BatchNorm,
+    bn3: BatchNorm2d,
     downsample: Option<Downsample>,
 }
 
@@ -182,7 +182,7 @@ impl ModuleT for Bottleneck {
 #[derive(Debug)]
 pub struct ResNet {
     conv1: nn::Conv2D,
-    bn1: nn::BatchNorm,
+    bn1: BatchNorm2d,
     layer1: Vec<Box<dyn ModuleT>>,
     layer2: Vec<Box<dyn ModuleT>>,
     layer3: Vec<Box<dyn ModuleT>>,

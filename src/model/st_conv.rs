@@ -19,7 +19,8 @@
 //!
 //! Names: `{s}.reduce.{0,1}`, `{s}.temporal.{j}.{0,1}`, `{s}.aggregate.{0,1}`,
 //! `{s}.predict.{0,1}.{0,1}`, `{s}.predict.2` (Sequential positions: conv 0, BN 1).
-use crate::model::layers::{batch_norm2d, conv_no_bias, ConvBnRelu};
+use crate::model::layers::{batch_norm2d, conv_no_bias, BatchNorm2d, ConvBnRelu};
+use crate::model::sync_batchnorm::BatchNorm;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::nn::{self, ModuleT};
@@ -52,7 +53,7 @@ const MIN_STATE: i64 = 16;
 #[derive(Debug)]
 struct Conv3dBnRelu {
     conv: nn::Conv3D,
-    bn: nn::BatchNorm,
+    bn: BatchNorm,
 }
 
 impl Conv3dBnRelu {
@@ -69,13 +70,9 @@ impl Conv3dBnRelu {
             bs_init,
             padding_mode: nn::PaddingMode::Zeros,
         };
-        let bn = nn::BatchNormConfig {
-            ws_init: nn::Init::Const(1.),
-            ..Default::default()
-        };
         Self {
             conv: nn::conv(&p / 0, c_in, c_out, kernel, cfg),
-            bn: nn::batch_norm3d(&p / 1, c_out, bn),
+            bn: BatchNorm::new_3d(&p / 1, c_out),
         }
     }
 
@@ -89,7 +86,7 @@ impl Conv3dBnRelu {
 #[derive(Debug)]
 struct Conv3x3BnRelu {
     conv: nn::Conv2D,
-    bn: nn::BatchNorm,
+    bn: BatchNorm2d,
 }
 
 impl Conv3x3BnRelu {

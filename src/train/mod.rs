@@ -1,5 +1,7 @@
 //! The training engine: optimisers, schedules, checkpoints, logging and the one training loop.
 pub mod checkpoint;
+pub mod ddp;
+pub mod dist;
 mod forecast;
 pub mod log;
 pub mod optim;

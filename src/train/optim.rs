@@ -156,6 +156,11 @@ impl Optimizer {
         self.params.iter().map(|p| p.name.as_str()).collect()
     }
 
+    /// The optimised tensors (their `.grad()` is what a step uses), in name order.
+    pub fn params(&self) -> impl Iterator<Item = &Tensor> {
+        self.params.iter().map(|p| &p.tensor)
+    }
+
     /// Gradients back to none (PyTorch `zero_grad(set_to_none=True)`).
     pub fn zero_grad(&mut self) -> Result<()> {
         self.zeroer.zero_grad().context("zeroing gradients")

@@ -11,6 +11,8 @@ use crate::data::loader::{derive_seed, Dataset, EpochIter, Loader, LoaderState};
 use crate::data::pipeline::{loader_options, Role};
 use crate::device;
 use crate::train::checkpoint::{self, TrainState};
+use crate::train::ddp::{check_same_gradients, Ddp};
+use crate::train::dist::ProcessGroup;
 use crate::train::log::{MetricsFile, Picture, Progress, TensorBoard};
 use crate::train::optim::{freeze_prefixes, Optimizer};
 use anyhow::{bail, Context, Result};
@@ -77,6 +79,8 @@ pub struct TrainOptions {
     /// stop (with a checkpoint) after this many optimiser steps; the schedule still spans
     /// `train.steps` (used to split a run, e.g. for pre-emptible jobs)
     pub stop_at: Option<u64>,
+    /// the process group when several ranks train together (torchrun); see [`crate::train::ddp`]
+    pub dist: Option<Arc<ProcessGroup>>,
 }
 
 /// How a run ended.
@@ -161,6 +165,7 @@ fn forward_backward<D, T>(
     task: &T,
     stream: &mut Stream<D>,
     want_pics: bool,
+    ddp: Option<&Ddp>,
 ) -> Result<Accumulated>
 where
     D: Dataset,
@@ -179,15 +184,24 @@ where
         let batch = stream.next()?;
         acc.samples += batch.len() as u64;
         let out = device::autocast(dev, cfg.precision, || {
-            task.step(batch, true, want_pics && micro == 0)
+            crate::util::catch_panic("forward", || task.step(batch, true, want_pics && micro == 0))
         })?;
-        let total = value(&out.losses.total);
-        if total.is_finite() {
-            if n == 1 {
-                out.losses.total.backward();
-            } else {
-                (&out.losses.total / n as f64).backward();
+        let mut total = value(&out.losses.total);
+        if let Some(d) = ddp {
+            // every rank backpropagates or none does: a backward can hold collectives
+            // (synchronised BatchNorm), which would wait forever for a rank that skipped it
+            let agreed = d.mean_scalars(&[total.is_finite() as u8 as f64])?;
+            if agreed[0] < 1.0 - 1e-9 {
+                total = f64::NAN;
             }
+        }
+        if total.is_finite() {
+            let scaled = if n == 1 {
+                out.losses.total.shallow_clone()
+            } else {
+                &out.losses.total / n as f64
+            };
+            scaled.f_backward().context("backward")?;
         }
         totals.push(total);
         for (i, (name, term)) in out.losses.terms.iter().enumerate() {
@@ -296,23 +310,60 @@ where
 {
     let t = &cfg.train;
     let run_dir = &opts.run_dir;
+    let ddp = opts
+        .dist
+        .as_ref()
+        .map(|pg| Ddp::new(pg.clone(), t.distributed.bucket_mb));
+    // rank 0 alone writes the run directory, the logs and the progress bar
+    let (rank, world) = ddp.as_ref().map_or((0, 1), |d| (d.rank(), d.world()));
+    let lead = rank == 0;
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating run directory {}", run_dir.display()))?;
     let config_yaml = cfg.to_yaml();
-    crate::util::atomic_write(&run_dir.join("config.yaml"), config_yaml.as_bytes())?;
+    if lead {
+        crate::util::atomic_write(&run_dir.join("config.yaml"), config_yaml.as_bytes())?;
+    }
 
     let vs = task.var_store();
     let n_frozen = freeze_prefixes(vs, &t.freeze)?;
     let mut opt = Optimizer::new(vs, &cfg.optim)?;
     let mut state = initial_state(cfg, vs, &mut opt, &opts.resume, run_dir, &config_yaml)?;
-    let mut metrics = MetricsFile::open(&run_dir.join("metrics.jsonl"), state.step)?;
-    let mut tb = TensorBoard::new(&run_dir.join("tb"))?;
-    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
+    if let Some(d) = &ddp {
+        // every rank starts from rank 0's weights and buffers (fresh or resumed)
+        d.broadcast_state(vs)
+            .map_err(|e| d.pg.explain_failure(state.step, e))?;
+    }
+    let _sync_bn = t
+        .sync_batchnorm
+        .then(|| crate::model::sync_batchnorm::enable(opts.dist.clone()));
+    let mut metrics = match lead {
+        true => Some(MetricsFile::open(&run_dir.join("metrics.jsonl"), state.step)?),
+        false => None,
+    };
+    let mut tb = match lead {
+        true => Some(TensorBoard::new(&run_dir.join("tb"))?),
+        false => None,
+    };
+    let mut lopts = loader_options(&cfg.data, Role::Train, cfg.seed);
+    lopts.shard = crate::data::loader::Shard { rank, world };
+    let loader = Loader::new(ds, lopts);
     let mut stream = Stream::new(loader, state.loader)?;
     let end = opts.stop_at.map_or(t.steps, |s| s.min(t.steps));
-    let progress = Progress::new(state.step, t.steps, t.progress);
-    progress.println(&format!(
-        "training {} on {:?}: {} trainable tensors ({n_frozen} frozen), steps {}..{end} of {}",
+    let progress = Progress::new(state.step, t.steps, t.progress && lead);
+    let say = |msg: &str| {
+        if lead {
+            progress.println(msg)
+        }
+    };
+    let ranks = match world {
+        1 => String::new(),
+        w => format!(
+            " × {w} ranks (global batch {})",
+            w * cfg.data.batch_size * t.accumulate as usize
+        ),
+    };
+    say(&format!(
+        "training {} on {:?}{ranks}: {} trainable tensors ({n_frozen} frozen), steps {}..{end} of {}",
         cfg.model.name,
         vs.device(),
         opt.param_names().len(),
@@ -325,11 +376,28 @@ where
     while state.step < end {
         let t0 = Instant::now();
         let step = state.step;
-        device::seed_torch(derive_seed(cfg.seed, &[step, 0x70C4]));
+        // each rank draws its own dropout / drop-path noise (rank 0 as a single process does)
+        let noise = match rank {
+            0 => derive_seed(cfg.seed, &[step, 0x70C4]),
+            r => derive_seed(cfg.seed, &[step, 0x70C4, r as u64]),
+        };
+        device::seed_torch(noise);
         let lr = cfg.schedule.lr_at(cfg.optim.lr, step, t.steps);
         opt.zero_grad()?;
-        let want_pics = t.image_every > 0 && (step + 1).is_multiple_of(t.image_every);
-        let acc = forward_backward(cfg, task, &mut stream, want_pics)?;
+        let want_pics = lead && t.image_every > 0 && (step + 1).is_multiple_of(t.image_every);
+        let mut acc = match &ddp {
+            None => forward_backward(cfg, task, &mut stream, want_pics, None)?,
+            Some(d) => {
+                let fail = |e| d.pg.explain_failure(step, e);
+                if t.distributed.broadcast_buffers {
+                    d.broadcast_buffers(vs).map_err(fail)?;
+                }
+                let acc = forward_backward(cfg, task, &mut stream, want_pics, Some(d))
+                    .map_err(fail)?;
+                reduce_step(d, &opt, acc).map_err(fail)?
+            }
+        };
+        acc.samples *= world as u64;
         let loss = acc.loss;
         let grad_norm = match (loss.is_finite(), t.clip_grad_norm > 0.0) {
             (false, _) => f64::NAN,
@@ -349,11 +417,13 @@ where
             rec.insert("skipped".into(), json!("non-finite loss or gradient"));
             if t.non_finite == NonFinitePolicy::Stop {
                 rec.insert("grad_norm".into(), num(grad_norm));
-                metrics.write(&rec)?;
+                if let Some(m) = &mut metrics {
+                    m.write(&rec)?;
+                }
                 // the last good state: already on disk when a periodic checkpoint was written at
                 // this step (keep it and its ranking metric), else saved now
                 let existing = checkpoint::step_file(run_dir, state.step);
-                let p = if state.step > 0 && existing.is_file() {
+                let p = if (state.step > 0 && existing.is_file()) || !lead {
                     existing
                 } else {
                     let metric = ranking_metric(&t.best_metric, &mut since_ckpt, last_val.take());
@@ -365,7 +435,7 @@ where
                     p.display()
                 );
             }
-            progress.println(&format!(
+            say(&format!(
                 "warning: step {}: non-finite loss or gradient, update skipped",
                 step + 1
             ));
@@ -381,22 +451,28 @@ where
             rec.insert(name.clone(), num(*v));
         }
         let s = state.step;
-        if t.val_every > 0 && (s.is_multiple_of(t.val_every) || s == end) {
+        if lead && t.val_every > 0 && (s.is_multiple_of(t.val_every) || s == end) {
             let val = task.validate(cfg)?;
             for (name, v) in &val {
                 rec.insert(format!("val_{name}"), num(*v));
-                tb.scalar(&format!("val/{name}"), *v, s);
+                if let Some(tb) = &mut tb {
+                    tb.scalar(&format!("val/{name}"), *v, s);
+                }
             }
             last_val = val.iter().find(|(n, _)| n == "pdcq").map(|(_, v)| *v);
-            progress.println(&format!("step {s}: validation {val:?}"));
+            say(&format!("step {s}: validation {val:?}"));
         }
-        metrics.write(&rec)?;
+        if let Some(m) = &mut metrics {
+            m.write(&rec)?;
+        }
         let log_now = s.is_multiple_of(t.log_every) || s == end;
-        if log_now {
-            log_scalars(&mut tb, s, loss, lr, grad_norm, sps, &acc.terms);
-        }
-        for p in &acc.pictures {
-            tb.picture(p, s)?;
+        if let Some(tb) = &mut tb {
+            if log_now {
+                log_scalars(tb, s, loss, lr, grad_norm, sps, &acc.terms);
+            }
+            for p in &acc.pictures {
+                tb.picture(p, s)?;
+            }
         }
         progress.update(
             s,
@@ -404,36 +480,74 @@ where
             log_now,
         );
         if s.is_multiple_of(t.checkpoint_every) || s == end {
-            let metric = ranking_metric(&t.best_metric, &mut since_ckpt, last_val.take());
-            last_ckpt = Some(save_checkpoint(
-                cfg,
-                &opt,
-                vs,
-                &state,
-                run_dir,
-                &config_yaml,
-                metric,
-            )?);
-            tb.flush();
+            if lead {
+                let metric = ranking_metric(&t.best_metric, &mut since_ckpt, last_val.take());
+                last_ckpt = Some(save_checkpoint(
+                    cfg,
+                    &opt,
+                    vs,
+                    &state,
+                    run_dir,
+                    &config_yaml,
+                    metric,
+                )?);
+            } else {
+                last_ckpt = Some(checkpoint::step_file(run_dir, s));
+            }
+            if let Some(tb) = &mut tb {
+                tb.flush();
+            }
         }
     }
     // `--stop-at-step` promises a checkpoint at the stop, also when the run is already there
     // (`--stop-at-step 0` on a fresh run writes the initialisation itself, step 0)
     if opts.stop_at.is_some() && last_ckpt.is_none() {
         let existing = checkpoint::step_file(run_dir, state.step);
-        last_ckpt = Some(if existing.is_file() {
+        last_ckpt = Some(if existing.is_file() || !lead {
             existing
         } else {
             save_checkpoint(cfg, &opt, vs, &state, run_dir, &config_yaml, None)?
         });
     }
     progress.finish();
-    tb.flush();
+    if let Some(tb) = &mut tb {
+        tb.flush();
+    }
+    if let Some(d) = &ddp {
+        // the others wait for rank 0's last checkpoint, so the job ends when it is on disk
+        d.pg.barrier()
+            .map_err(|e| d.pg.explain_failure(state.step, e))?;
+    }
     Ok(TrainSummary {
         step: state.step,
         last_checkpoint: last_ckpt,
         final_loss,
     })
+}
+
+/// The ranks' step combined: losses and terms averaged over the ranks; a non-finite loss on
+/// any rank makes every rank skip the update (the loss becomes NaN everywhere); otherwise the
+/// gradients are averaged over the ranks.
+fn reduce_step(d: &Ddp, opt: &Optimizer, mut acc: Accumulated) -> Result<Accumulated> {
+    let finite = acc.loss.is_finite();
+    let defined = opt.params().filter(|p| p.grad().defined()).count();
+    let mut v = vec![
+        if finite { acc.loss } else { 0.0 },
+        finite as u8 as f64,
+        defined as f64,
+    ];
+    v.extend(acc.terms.iter().map(|(_, x)| if x.is_finite() { *x } else { 0.0 }));
+    let m = d.mean_scalars(&v)?;
+    let all_finite = m[1] > 1.0 - 1e-9;
+    acc.loss = if all_finite { m[0] } else { f64::NAN };
+    for (slot, x) in acc.terms.iter_mut().zip(&m[3..]) {
+        slot.1 = *x;
+    }
+    if all_finite {
+        check_same_gradients(defined, m[2])?;
+        d.average_gradients(opt.params())?;
+    }
+    Ok(acc)
 }
 
 /// A JSON number, or null for NaN/inf (JSON has no representation for them).

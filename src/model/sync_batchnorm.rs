@@ -1,0 +1,126 @@
+//! `BatchNorm2d` / `BatchNorm3d` with PyTorch's names and defaults, and their synchronised form
+//! (`torch.nn.SyncBatchNorm`): with `train.sync_batchnorm`, training-mode batch statistics are
+//! taken over the whole global batch. Each rank sums x and x² per channel, the sums are added over
+//! the ranks by a differentiable all-reduce (its backward adds the gradients over the ranks, as
+//! SyncBatchNorm's backward does), and the mean and biased variance of the global batch normalise
+//! x; the running statistics take the unbiased variance, momentum 0.1, as PyTorch's.
+//!
+//! A single process with the option on uses the same sums (no all-reduce), so a run on N ranks
+//! and one on 1 rank with the same global batch compute the same function.
+use crate::train::dist::ProcessGroup;
+use std::sync::{Arc, Mutex};
+use tch::{nn, nn::ModuleT, Tensor};
+
+const EPS: f64 = 1e-5;
+const MOMENTUM: f64 = 0.1;
+
+/// What training-mode BatchNorm does now: per-process statistics (None), or synchronised over
+/// the group (Some(None) = one process, the same arithmetic).
+static SYNC: Mutex<Option<Option<Arc<ProcessGroup>>>> = Mutex::new(None);
+
+/// Synchronise training-mode BatchNorm over `group` (None: one process) until the guard drops.
+pub fn enable(group: Option<Arc<ProcessGroup>>) -> SyncGuard {
+    *SYNC.lock().unwrap_or_else(|e| e.into_inner()) = Some(group);
+    SyncGuard
+}
+
+pub struct SyncGuard;
+
+impl Drop for SyncGuard {
+    fn drop(&mut self) {
+        *SYNC.lock().unwrap_or_else(|e| e.into_inner()) = None;
+    }
+}
+
+fn active() -> Option<Option<Arc<ProcessGroup>>> {
+    SYNC.lock().unwrap_or_else(|e| e.into_inner()).clone()
+}
+
+/// PyTorch's `BatchNorm2d(c)` / `BatchNorm3d(c)`: eps 1e-5, momentum 0.1, weight 1, bias 0;
+/// variables `weight`, `bias`, `running_mean`, `running_var`.
+#[derive(Debug)]
+pub struct BatchNorm {
+    bn: nn::BatchNorm,
+}
+
+fn config() -> nn::BatchNormConfig {
+    nn::BatchNormConfig {
+        ws_init: nn::Init::Const(1.),
+        eps: EPS,
+        momentum: MOMENTUM,
+        ..Default::default()
+    }
+}
+
+impl BatchNorm {
+    /// over `[B, C, H, W]`
+    pub fn new_2d(p: nn::Path, c: i64) -> Self {
+        Self {
+            bn: nn::batch_norm2d(p, c, config()),
+        }
+    }
+
+    /// over `[B, C, T, H, W]`
+    pub fn new_3d(p: nn::Path, c: i64) -> Self {
+        Self {
+            bn: nn::batch_norm3d(p, c, config()),
+        }
+    }
+
+    /// Training-mode forward over the global batch; see the module doc.
+    fn forward_sync(&self, x: &Tensor, group: Option<&ProcessGroup>) -> Tensor {
+        let c = x.size()[1];
+        let dims: Vec<i64> = (0..x.dim() as i64).filter(|&d| d != 1).collect();
+        let count = (x.numel() as i64 / c) as f64;
+        let local = Tensor::cat(
+            &[
+                x.sum_dim_intlist(&dims[..], false, x.kind()),
+                (x * x).sum_dim_intlist(&dims[..], false, x.kind()),
+                Tensor::full([1], count, (x.kind(), x.device())),
+            ],
+            0,
+        );
+        let total = match group {
+            Some(g) => g.all_reduce_autograd(&local).unwrap_or_else(|e| {
+                // a collective inside a forward cannot return an error through ModuleT;
+                // the trainer turns this panic into the rank's error message
+                panic!("synchronised BatchNorm: {e:#}")
+            }),
+            None => local,
+        };
+        let n = total.get(2 * c).detach();
+        let mean = total.narrow(0, 0, c) / &n;
+        let var = total.narrow(0, c, c) / &n - &mean * &mean;
+        tch::no_grad(|| {
+            let unbiased = &var * (&n / (&n - 1.0).clamp_min(1.0));
+            let bn = &self.bn;
+            let _ = bn.running_mean.shallow_clone().g_mul_scalar_(1.0 - MOMENTUM);
+            let _ = bn.running_mean.shallow_clone().g_add_(&(mean.detach() * MOMENTUM));
+            let _ = bn.running_var.shallow_clone().g_mul_scalar_(1.0 - MOMENTUM);
+            let _ = bn.running_var.shallow_clone().g_add_(&(unbiased.detach() * MOMENTUM));
+        });
+        let mut shape = vec![1i64; x.dim()];
+        shape[1] = c;
+        let shape = &shape[..];
+        let mut y = (x - mean.view(shape)) * (var + EPS).rsqrt().view(shape);
+        if let Some(w) = &self.bn.ws {
+            y = y * w.view(shape);
+        }
+        if let Some(b) = &self.bn.bs {
+            y = y + b.view(shape);
+        }
+        y
+    }
+}
+
+impl ModuleT for BatchNorm {
+    /// `[B, C, ...] -> [B, C, ...]`
+    fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
+        if train {
+            if let Some(group) = active() {
+                return self.forward_sync(x, group.as_deref());
+            }
+        }
+        self.bn.forward_t(x, train)
+    }
+}
