@@ -13,6 +13,9 @@ CARGO_ENV := LIBTORCH_USE_PYTORCH=1 VIRTUAL_ENV=$(VENV) PATH=$(VENV)/bin:$$PATH 
 CARGO := $(CARGO_ENV) cargo
 BIN := target/release/pdcast
 KITTI360_ROOT ?= data/KITTI-360
+# processes for `make train-kitti` (one per GPU); above 1 it runs under torchrun (docs/config.md)
+NPROC ?= 1
+TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
 .PHONY: setup build test test-one demo train-kitti train-smoke smoke-data bench benchmark lint fmt doctor
@@ -61,7 +64,7 @@ train-kitti: build
 	@test -f "$(SWIN_WEIGHTS)" || { echo "error: pretrained Swin-T weights $(SWIN_WEIGHTS) missing: download swin_tiny_patch4_window7_224.pth and run '$(VPY) tools/convert_weights.py swin --input swin_tiny_patch4_window7_224.pth --output $(SWIN_WEIGHTS)'" >&2; exit 2; }
 	@test -f "$(CODEPS_DECODERS)" || { echo "error: CoDEPS decoder weights $(CODEPS_DECODERS) missing: run '$(VPY) tools/convert_weights.py codeps --input <CoDEPS KITTI-360 checkpoint .pth> --trust-pickle --only decoders --output $(CODEPS_DECODERS)'" >&2; exit 2; }
 	@test -f "$(CODEPS_POSE)" || { echo "error: CoDEPS PoseNet weights $(CODEPS_POSE) missing: run '$(VPY) tools/convert_weights.py codeps --input <CoDEPS KITTI-360 checkpoint .pth> --trust-pickle --only pose --output $(CODEPS_POSE)'" >&2; exit 2; }
-	$(BIN) train --config configs/pdcast_kitti360.yaml --set data.root=$(KITTI360_ROOT) --set model.init.0.file=$(SWIN_WEIGHTS) --set model.init.1.file=$(CODEPS_DECODERS) --set model.init.2.file=$(CODEPS_POSE) --run-dir checkpoints/pdcast_kitti360 --resume auto
+	$(if $(filter-out 1,$(NPROC)),$(TORCHRUN) )$(BIN) train --config configs/pdcast_kitti360.yaml --set data.root=$(KITTI360_ROOT) --set model.init.0.file=$(SWIN_WEIGHTS) --set model.init.1.file=$(CODEPS_DECODERS) --set model.init.2.file=$(CODEPS_POSE) --run-dir checkpoints/pdcast_kitti360 --resume auto
 
 BENCH_FULL_DATA := data/synthetic/kitti360_192x704
 
@@ -78,6 +81,7 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 	$(CARGO) bench --bench data_loader
 	$(CARGO) bench --bench score
 	$(CARGO) bench --bench stream
+	$(CARGO) bench --bench distributed
 
 # The paper's Table I on synthetic KITTI-360 (docs/results.md): trees, the four models of
 # configs/bench/*.yaml trained under one budget, eval, tables and plots; resumable (run it again

@@ -125,7 +125,10 @@ fn losses(run: &Path) -> Vec<(f64, f64)> {
         .lines()
         .map(|l| {
             let j: serde_json::Value = serde_json::from_str(l).unwrap();
-            (j["loss"].as_f64().unwrap(), j["loss_photo"].as_f64().unwrap())
+            (
+                j["loss"].as_f64().unwrap(),
+                j["loss_photo"].as_f64().unwrap(),
+            )
         })
         .collect()
 }
@@ -206,14 +209,22 @@ fn two_ranks_equal_one_rank_of_twice_the_batch_and_resume_exactly() {
             );
         }
     }
-    assert_close(&ckpt(&one, 6), &ckpt(&two, 6), "1 × batch 2 against 2 × batch 1");
+    assert_close(
+        &ckpt(&one, 6),
+        &ckpt(&two, 6),
+        "1 × batch 2 against 2 × batch 1",
+    );
     // rank 0 alone wrote the run directory: one metrics line per step, one set of checkpoints
     assert!(two.join("config.yaml").is_file() && two.join("tb").is_dir());
 
     // resume under 2 ranks, through torchrun itself (its agent hosts the store): stop at step
     // 3, continue to 6; the weights equal the uninterrupted 2-rank run's
     let resumed = dir.join("resumed");
-    two_ranks(&train_args(&resumed, &sets(&data, 1, 6), &["--stop-at-step", "3"]));
+    two_ranks(&train_args(
+        &resumed,
+        &sets(&data, 1, 6),
+        &["--stop-at-step", "3"],
+    ));
     assert!(ckpt(&resumed, 3).is_file() && !ckpt(&resumed, 6).exists());
     let mut args = vec![
         "--standalone".to_string(),
@@ -222,12 +233,22 @@ fn two_ranks_equal_one_rank_of_twice_the_batch_and_resume_exactly() {
         "--no-python".into(),
         env!("CARGO_BIN_EXE_pdcast").into(),
     ];
-    args.extend(train_args(&resumed, &sets(&data, 1, 6), &["--resume", "auto"]));
+    args.extend(train_args(
+        &resumed,
+        &sets(&data, 1, 6),
+        &["--resume", "auto"],
+    ));
     let out = Command::new(torchrun()).args(&args).output().unwrap();
     let log = ok(out);
-    assert!(log.contains("resuming from") && log.contains("(step 3)"), "{log}");
+    assert!(
+        log.contains("resuming from") && log.contains("(step 3)"),
+        "{log}"
+    );
     let (gap, _, name) = weight_gap(&ckpt(&two, 6), &ckpt(&resumed, 6));
-    assert!(gap == 0.0, "resumed 2-rank run differs by {gap:e} (in {name})");
+    assert!(
+        gap == 0.0,
+        "resumed 2-rank run differs by {gap:e} (in {name})"
+    );
     assert_eq!(losses(&resumed), l2);
 
     // the 2-rank checkpoint of step 3 resumes on 1 rank of batch 2 (same global batch)
@@ -240,7 +261,11 @@ fn two_ranks_equal_one_rank_of_twice_the_batch_and_resume_exactly() {
             .map(String::as_str)
             .collect::<Vec<_>>(),
     ));
-    assert_close(&ckpt(&one, 6), &ckpt(&moved, 6), "a 2-rank checkpoint resumed on 1 rank");
+    assert_close(
+        &ckpt(&one, 6),
+        &ckpt(&moved, 6),
+        "a 2-rank checkpoint resumed on 1 rank",
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -257,11 +282,11 @@ fn survivor_after(dir: &Path, signal: i32, timeout_s: u64) -> (String, Duration)
     let mut rank1 = spawn_rank(1, 2, port, &args);
     // wait for two finished steps (rank 0's metrics.jsonl)
     let t0 = Instant::now();
-    while std::fs::read_to_string(run.join("metrics.jsonl"))
-        .map_or(0, |s| s.lines().count())
-        < 2
-    {
-        assert!(t0.elapsed() < Duration::from_secs(300), "training did not start");
+    while std::fs::read_to_string(run.join("metrics.jsonl")).map_or(0, |s| s.lines().count()) < 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "training did not start"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
     unsafe { libc::kill(rank1.id() as i32, signal) };
@@ -278,10 +303,16 @@ fn survivor_after(dir: &Path, signal: i32, timeout_s: u64) -> (String, Duration)
 fn a_dead_or_hanging_rank_stops_the_other_with_an_error_naming_it() {
     let dir = tmpdir("dist-fail");
     let (log, took) = survivor_after(&dir, libc::SIGKILL, 60);
-    assert!(log.contains("error:") && log.contains("rank 1 stopped answering"), "{log}");
+    assert!(
+        log.contains("error:") && log.contains("rank 1 stopped answering"),
+        "{log}"
+    );
     assert!(took < Duration::from_secs(60), "took {took:?}");
     let (log, took) = survivor_after(&dir, libc::SIGSTOP, 15);
-    assert!(log.contains("error:") && log.contains("rank 1 stopped answering"), "{log}");
+    assert!(
+        log.contains("error:") && log.contains("rank 1 stopped answering"),
+        "{log}"
+    );
     assert!(took < Duration::from_secs(15 + 10), "took {took:?}");
     // a port already in use: rank 0 cannot host the store
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -294,6 +325,9 @@ fn a_dead_or_hanging_rank_stops_the_other_with_an_error_naming_it() {
         .unwrap();
     let log = text(&out);
     assert_eq!(out.status.code(), Some(2), "{log}");
-    assert!(log.contains("error:") && log.contains("port") && log.contains(&port.to_string()), "{log}");
+    assert!(
+        log.contains("error:") && log.contains("port") && log.contains(&port.to_string()),
+        "{log}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,8 +1,8 @@
 //! `pdcast train --config CFG [--set key=value]... [--run-dir DIR] [--resume auto|PATH]`.
 use crate::config::Config;
-use crate::train::trainer::{Resume, TrainOptions};
 use crate::config::DistBackend;
 use crate::train::dist::{has_nccl, DistEnv, ProcessGroup};
+use crate::train::trainer::{Resume, TrainOptions};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use std::sync::Arc;

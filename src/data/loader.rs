@@ -452,7 +452,13 @@ mod tests {
                 Ok((index, d.sample_seed, d.batch_seed))
             }
         }
-        let whole = Loader::new(Arc::new(Seeds), LoaderOptions { batch_size: 4, ..opts(2) });
+        let whole = Loader::new(
+            Arc::new(Seeds),
+            LoaderOptions {
+                batch_size: 4,
+                ..opts(2)
+            },
+        );
         let want: Vec<Vec<_>> = whole
             .epoch(LoaderState { epoch: 1, batch: 0 })
             .map(|b| b.unwrap())

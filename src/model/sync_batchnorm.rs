@@ -8,19 +8,23 @@
 //! A single process with the option on uses the same sums (no all-reduce), so a run on N ranks
 //! and one on 1 rank with the same global batch compute the same function.
 use crate::train::dist::ProcessGroup;
-use std::sync::{Arc, Mutex};
+use std::cell::RefCell;
+use std::sync::Arc;
 use tch::{nn, nn::ModuleT, Tensor};
 
 const EPS: f64 = 1e-5;
 const MOMENTUM: f64 = 0.1;
 
-/// What training-mode BatchNorm does now: per-process statistics (None), or synchronised over
-/// the group (Some(None) = one process, the same arithmetic).
-static SYNC: Mutex<Option<Option<Arc<ProcessGroup>>>> = Mutex::new(None);
+thread_local! {
+    /// What training-mode BatchNorm does on this thread (the trainer's): per-process statistics
+    /// (None), or synchronised over the group (Some(None) = one process, the same arithmetic).
+    static SYNC: RefCell<Option<Option<Arc<ProcessGroup>>>> = const { RefCell::new(None) };
+}
 
-/// Synchronise training-mode BatchNorm over `group` (None: one process) until the guard drops.
+/// Synchronise training-mode BatchNorm on this thread over `group` (None: one process) until
+/// the guard drops.
 pub fn enable(group: Option<Arc<ProcessGroup>>) -> SyncGuard {
-    *SYNC.lock().unwrap_or_else(|e| e.into_inner()) = Some(group);
+    SYNC.with(|s| *s.borrow_mut() = Some(group));
     SyncGuard
 }
 
@@ -28,12 +32,12 @@ pub struct SyncGuard;
 
 impl Drop for SyncGuard {
     fn drop(&mut self) {
-        *SYNC.lock().unwrap_or_else(|e| e.into_inner()) = None;
+        SYNC.with(|s| *s.borrow_mut() = None);
     }
 }
 
 fn active() -> Option<Option<Arc<ProcessGroup>>> {
-    SYNC.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    SYNC.with(|s| s.borrow().clone())
 }
 
 /// PyTorch's `BatchNorm2d(c)` / `BatchNorm3d(c)`: eps 1e-5, momentum 0.1, weight 1, bias 0;
@@ -94,22 +98,32 @@ impl BatchNorm {
         tch::no_grad(|| {
             let unbiased = &var * (&n / (&n - 1.0).clamp_min(1.0));
             let bn = &self.bn;
-            let _ = bn.running_mean.shallow_clone().g_mul_scalar_(1.0 - MOMENTUM);
-            let _ = bn.running_mean.shallow_clone().g_add_(&(mean.detach() * MOMENTUM));
+            let _ = bn
+                .running_mean
+                .shallow_clone()
+                .g_mul_scalar_(1.0 - MOMENTUM);
+            let _ = bn
+                .running_mean
+                .shallow_clone()
+                .g_add_(&(mean.detach() * MOMENTUM));
             let _ = bn.running_var.shallow_clone().g_mul_scalar_(1.0 - MOMENTUM);
-            let _ = bn.running_var.shallow_clone().g_add_(&(unbiased.detach() * MOMENTUM));
+            let _ = bn
+                .running_var
+                .shallow_clone()
+                .g_add_(&(unbiased.detach() * MOMENTUM));
         });
         let mut shape = vec![1i64; x.dim()];
         shape[1] = c;
         let shape = &shape[..];
-        let mut y = (x - mean.view(shape)) * (var + EPS).rsqrt().view(shape);
-        if let Some(w) = &self.bn.ws {
-            y = y * w.view(shape);
+        let y = (x - mean.view(shape)) * (var + EPS).rsqrt().view(shape);
+        let y = match &self.bn.ws {
+            Some(w) => y * w.view(shape),
+            None => y,
+        };
+        match &self.bn.bs {
+            Some(b) => y + b.view(shape),
+            None => y,
         }
-        if let Some(b) = &self.bn.bs {
-            y = y + b.view(shape);
-        }
-        y
     }
 }
 
@@ -122,5 +136,46 @@ impl ModuleT for BatchNorm {
             }
         }
         self.bn.forward_t(x, train)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    /// One process with the option on: the sum-based statistics give the output, the gradients
+    /// and the running statistics of libtorch's own training-mode BatchNorm (2-D and 3-D).
+    #[test]
+    fn synchronised_arithmetic_equals_batch_norm_on_one_process() {
+        for shape in [vec![3i64, 4, 5, 6], vec![2, 4, 3, 5, 6]] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let bn = match shape.len() {
+                4 => BatchNorm::new_2d(vs.root() / "bn", 4),
+                _ => BatchNorm::new_3d(vs.root() / "bn", 4),
+            };
+            tch::manual_seed(3);
+            let x0 = Tensor::randn(&shape[..], (Kind::Float, Device::Cpu)) * 2.0 + 0.5;
+            let w = Tensor::randn(&shape[..], (Kind::Float, Device::Cpu));
+            let run = |sync: bool| {
+                let _ = bn.bn.running_mean.shallow_clone().fill_(0.0);
+                let _ = bn.bn.running_var.shallow_clone().fill_(1.0);
+                let x = x0.copy().set_requires_grad(true);
+                let _g = sync.then(|| enable(None));
+                let y = bn.forward_t(&x, true);
+                (&y * &w).sum(Kind::Float).backward();
+                (
+                    y.detach(),
+                    x.grad().copy(),
+                    bn.bn.running_mean.copy(),
+                    bn.bn.running_var.copy(),
+                )
+            };
+            let (a, b) = (run(false), run(true));
+            for (p, q) in [(&a.0, &b.0), (&a.1, &b.1), (&a.2, &b.2), (&a.3, &b.3)] {
+                let gap = (p - q).abs().max().double_value(&[]);
+                assert!(gap < 1e-5, "{shape:?}: {gap}");
+            }
+        }
     }
 }

@@ -49,19 +49,13 @@ impl Ddp {
     /// The gradients of `params` replaced by their mean over the ranks. Every rank must hold
     /// gradients for the same parameters ([`Ddp::mean_scalars`] checks the count first).
     pub fn average_gradients<'a>(&self, params: impl Iterator<Item = &'a Tensor>) -> Result<()> {
-        let grads: Vec<Tensor> = params
-            .map(|p| p.grad())
-            .filter(|g| g.defined())
-            .collect();
+        let grads: Vec<Tensor> = params.map(|p| p.grad()).filter(|g| g.defined()).collect();
         let world = self.world() as f64;
-        self.bucketed(
-            &grads,
-            |flat| {
-                self.pg.all_reduce_sum(flat)?;
-                let _ = flat.shallow_clone().g_div_scalar_(world);
-                Ok(())
-            },
-        )
+        self.bucketed(&grads, |flat| {
+            self.pg.all_reduce_sum(flat)?;
+            let _ = flat.shallow_clone().g_div_scalar_(world);
+            Ok(())
+        })
     }
 
     /// The mean over the ranks of each value (losses, sample counts, flags).
@@ -74,11 +68,7 @@ impl Ddp {
 
     /// Run `op` on flat buckets of at most `bucket_bytes` (tensors of one dtype and device per
     /// bucket, in order), writing the result back into the tensors.
-    fn bucketed(
-        &self,
-        tensors: &[Tensor],
-        op: impl Fn(&Tensor) -> Result<()>,
-    ) -> Result<()> {
+    fn bucketed(&self, tensors: &[Tensor], op: impl Fn(&Tensor) -> Result<()>) -> Result<()> {
         let _guard = tch::no_grad_guard();
         let mut start = 0;
         while start < tensors.len() {
@@ -94,16 +84,12 @@ impl Ddp {
                 end += 1;
             }
             let part = &tensors[start..end];
-            let flat = Tensor::cat(
-                &part.iter().map(|t| t.reshape([-1])).collect::<Vec<_>>(),
-                0,
-            );
+            let flat = Tensor::cat(&part.iter().map(|t| t.reshape([-1])).collect::<Vec<_>>(), 0);
             op(&flat)?;
             let mut off = 0;
             for t in part {
                 let n = t.numel() as i64;
-                t.shallow_clone()
-                    .copy_(&flat.narrow(0, off, n).view_as(t));
+                t.shallow_clone().copy_(&flat.narrow(0, off, n).view_as(t));
                 off += n;
             }
             start = end;

@@ -247,7 +247,9 @@ impl ProcessGroup {
     }
 
     pub fn barrier(&self) -> Result<()> {
-        call("barrier", |e, n| unsafe { pdc_dist_barrier(self.ptr, e, n) })
+        call("barrier", |e, n| unsafe {
+            pdc_dist_barrier(self.ptr, e, n)
+        })
     }
 
     /// The sum over ranks of `t`, differentiable: its backward sums the gradients over ranks.
@@ -303,7 +305,10 @@ impl ProcessGroup {
             } else {
                 "torchrun's agent store is unreachable"
             };
-            return anyhow!("rank {me}: step {}: {host} ({e}); stopping (first error: {err:#})", step + 1);
+            return anyhow!(
+                "rank {me}: step {}: {host} ({e}); stopping (first error: {err:#})",
+                step + 1
+            );
         }
         let grace = Duration::from_secs_f64((0.1 * timeout).clamp(0.5, 5.0));
         let t0 = Instant::now();
@@ -368,12 +373,23 @@ mod tests {
         .unwrap()
         .unwrap();
         assert_eq!((e.rank, e.world, e.local_rank, e.local_world), (3, 4, 1, 2));
-        assert_eq!((e.addr.as_str(), e.port, e.agent_store, e.restart), ("10.0.0.1", 29500, true, 2));
+        assert_eq!(
+            (e.addr.as_str(), e.port, e.agent_store, e.restart),
+            ("10.0.0.1", 29500, true, 2)
+        );
         let msg = |v: &[(&str, &str)]| format!("{:#}", env(v).unwrap_err());
-        assert!(msg(&[("WORLD_SIZE", "2"), ("RANK", "0"), ("MASTER_PORT", "1")]).contains("MASTER_ADDR"));
+        assert!(
+            msg(&[("WORLD_SIZE", "2"), ("RANK", "0"), ("MASTER_PORT", "1")])
+                .contains("MASTER_ADDR")
+        );
         assert!(msg(&[("WORLD_SIZE", "two")]).contains("WORLD_SIZE"));
         assert!(msg(&[("WORLD_SIZE", "2"), ("RANK", "2")]).contains("RANK=2"));
-        let bad_port = [("WORLD_SIZE", "2"), ("RANK", "0"), ("MASTER_ADDR", "x"), ("MASTER_PORT", "70000")];
+        let bad_port = [
+            ("WORLD_SIZE", "2"),
+            ("RANK", "0"),
+            ("MASTER_ADDR", "x"),
+            ("MASTER_PORT", "70000"),
+        ];
         assert!(msg(&bad_port).contains("MASTER_PORT"));
     }
 }

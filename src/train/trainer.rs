@@ -184,7 +184,9 @@ where
         let batch = stream.next()?;
         acc.samples += batch.len() as u64;
         let out = device::autocast(dev, cfg.precision, || {
-            crate::util::catch_panic("forward", || task.step(batch, true, want_pics && micro == 0))
+            crate::util::catch_panic("forward", || {
+                task.step(batch, true, want_pics && micro == 0)
+            })
         })?;
         let mut total = value(&out.losses.total);
         if let Some(d) = ddp {
@@ -337,7 +339,10 @@ where
         .sync_batchnorm
         .then(|| crate::model::sync_batchnorm::enable(opts.dist.clone()));
     let mut metrics = match lead {
-        true => Some(MetricsFile::open(&run_dir.join("metrics.jsonl"), state.step)?),
+        true => Some(MetricsFile::open(
+            &run_dir.join("metrics.jsonl"),
+            state.step,
+        )?),
         false => None,
     };
     let mut tb = match lead {
@@ -392,8 +397,8 @@ where
                 if t.distributed.broadcast_buffers {
                     d.broadcast_buffers(vs).map_err(fail)?;
                 }
-                let acc = forward_backward(cfg, task, &mut stream, want_pics, Some(d))
-                    .map_err(fail)?;
+                let acc =
+                    forward_backward(cfg, task, &mut stream, want_pics, Some(d)).map_err(fail)?;
                 reduce_step(d, &opt, acc).map_err(fail)?
             }
         };
@@ -536,7 +541,11 @@ fn reduce_step(d: &Ddp, opt: &Optimizer, mut acc: Accumulated) -> Result<Accumul
         finite as u8 as f64,
         defined as f64,
     ];
-    v.extend(acc.terms.iter().map(|(_, x)| if x.is_finite() { *x } else { 0.0 }));
+    v.extend(
+        acc.terms
+            .iter()
+            .map(|(_, x)| if x.is_finite() { *x } else { 0.0 }),
+    );
     let m = d.mean_scalars(&v)?;
     let all_finite = m[1] > 1.0 - 1e-9;
     acc.loss = if all_finite { m[0] } else { f64::NAN };
