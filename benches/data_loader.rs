@@ -86,7 +86,7 @@ fn main() -> anyhow::Result<()> {
         );
     }
     println!("single-threaded cost per sample (best of 5, warm cache):");
-    let reader = open_reader(&cfg, &cfg.datasets()[0], "train")?;
+    let reader = open_reader(&cfg, &cfg.datasets()[0], "train", Role::Train)?;
     let ms = best(5, |_| reader.load(0).map(|_| ()))?;
     println!("  decode + resize + depth (10 frames, 4 label sets) {ms:>7.1} ms");
     let (val, train) = (

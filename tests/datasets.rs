@@ -363,7 +363,7 @@ fn flip_mirrors_images_labels_offsets_depth_and_intrinsics() {
     let pose_p = plain.cam_to_world.as_ref().unwrap();
     let pose_f = flipped.cam_to_world.as_ref().unwrap();
     assert_eq!(pose_f[0][0], -pose_p[0][0]);
-    let reader = open_reader(&base, &base.datasets()[0], "train").unwrap();
+    let reader = open_reader(&base, &base.datasets()[0], "train", Role::Train).unwrap();
     let clip = reader.load(0).unwrap();
     let params = TargetParams {
         sigma: 8.0,
@@ -410,7 +410,7 @@ fn crop_and_jitter_are_consistent_over_a_sequence() {
     };
     let aug = build_dataset(&base, Role::Train).unwrap();
     let plain_ds = build_dataset(&base, Role::Val).unwrap();
-    let reader = open_reader(&base, &base.datasets()[0], "train").unwrap();
+    let reader = open_reader(&base, &base.datasets()[0], "train", Role::Train).unwrap();
     let params = TargetParams {
         sigma: 8.0,
         small_area: 4096.0,
@@ -487,7 +487,7 @@ fn crop_resize_zooms_images_labels_depth_and_intrinsics_alike() {
     };
     let aug = build_dataset(&base, Role::Train).unwrap();
     let plain_ds = build_dataset(&base, Role::Val).unwrap();
-    let reader = open_reader(&base, &base.datasets()[0], "train").unwrap();
+    let reader = open_reader(&base, &base.datasets()[0], "train", Role::Train).unwrap();
     let mut zoomed = 0;
     for (i, seed) in [(0usize, 3u64), (1, 4), (0, 5)] {
         let draw = Draw {

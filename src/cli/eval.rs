@@ -11,9 +11,10 @@
 use super::score::write_outputs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
+use crate::data::config::DatasetKind;
 use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::{evaluate, EvalOptions, EvalSample};
-use crate::metrics::report::markdown;
+use crate::metrics::report::{markdown_with, Layout};
 use crate::metrics::score::encode_rgb8;
 use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
@@ -43,6 +44,10 @@ pub struct EvalArgs {
     /// loss, i.e. self-supervised depth), on, off
     #[arg(long, default_value = "auto")]
     pub median_scaling: String,
+    /// depth pixels scored: auto (the Garg crop for kind kitti-raw, as Monodepth2 scores the
+    /// Eigen split; everything otherwise), garg, none
+    #[arg(long, default_value = "auto")]
+    pub depth_crop: String,
     #[arg(long, default_value_t = 1e-3)]
     pub min_depth: f64,
     #[arg(long, default_value_t = 80.0)]
@@ -95,7 +100,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             args.median_scaling
         );
     }
+    if !["auto", "garg", "none"].contains(&args.depth_crop.as_str()) {
+        bail!(
+            "--depth-crop {}: expected auto, garg or none",
+            args.depth_crop
+        );
+    }
     let data_cfg = Config::load(&args.config, &args.set)?;
+    let garg_crop = match args.depth_crop.as_str() {
+        "auto" => data_cfg.data.kind == DatasetKind::KittiRaw,
+        c => c == "garg",
+    };
+    let layout = Layout::for_data(&data_cfg.data);
     let post = PostProcessConfig {
         stuff_area: args.stuff_area.unwrap_or(data_cfg.postprocess.stuff_area),
         ..data_cfg.postprocess
@@ -151,6 +167,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 min_depth: args.min_depth,
                 max_depth: args.max_depth,
                 median_scaling,
+                garg_crop,
             },
             max_samples: args.limit,
             save: args.save_predictions.then_some(frames_dir),
@@ -199,7 +216,23 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .map(|r| (r.name.as_str(), &r.outcome.model))
         .collect();
     table.push(("Last seen frame", &last_seen.outcome.last_seen));
-    let md = markdown("pdcast eval", &table, &notes);
+    notes.extend(
+        first
+            .outcome
+            .groups
+            .iter()
+            .map(|g| format!("samples of {g}")),
+    );
+    if data_cfg.data.kind == DatasetKind::CityscapesDvps {
+        notes.push("Cityscapes-DVPS: t+1 and t+2 are the next two labelled frames (5 and 10 video frames ahead), the paper's Tab. I columns \"Δt = 3\" and \"Δt = 5\"".into());
+    }
+    if layout.frames_per_step > 1 {
+        notes.push(format!(
+            "Δt counts video frames: one horizon step is data.frame_stride = {} frames",
+            layout.frames_per_step
+        ));
+    }
+    let md = markdown_with("pdcast eval", &table, &notes, layout);
     let row_json = |r: &Row| {
         let mut j = r.outcome.model.to_json();
         if let Some(o) = j.as_object_mut() {

@@ -1,4 +1,4 @@
-//! `pdcast gen-data kitti360|cityscapes-dvps|kitti-raw --out DIR [...]`: write a synthetic
+//! `pdcast gen-data kitti360|cityscapes|cityscapes-dvps|kitti-raw --out DIR [...]`: write a synthetic
 //! dataset in the exact on-disk layout of the real one (docs/datasets.md; flags: docs/formats.md).
 use crate::data::synth::{generate, Dataset, GenRequest};
 use anyhow::Result;
@@ -8,7 +8,7 @@ use std::time::Instant;
 
 #[derive(Args, Debug, Clone)]
 pub struct GenDataArgs {
-    /// dataset layout to write: kitti360, cityscapes-dvps or kitti-raw
+    /// dataset layout to write: kitti360, cityscapes, cityscapes-dvps or kitti-raw
     pub dataset: String,
     /// output folder (must not exist, or be empty); written as <DIR>.tmp-<pid> and renamed
     #[arg(long)]
@@ -16,13 +16,13 @@ pub struct GenDataArgs {
     /// number of sequences (drives / video snippets)
     #[arg(long, default_value_t = 2)]
     pub sequences: usize,
-    /// frames per sequence [default: 50; 6 for cityscapes-dvps]
+    /// frames per sequence [default: 50; 30 for cityscapes (snippets); 6 for cityscapes-dvps]
     #[arg(long)]
     pub frames: Option<usize>,
-    /// image height in pixels [default: 192 kitti360 / kitti-raw, 256 cityscapes-dvps]
+    /// image height in pixels [default: 192 kitti360 / kitti-raw, 256 cityscapes(-dvps)]
     #[arg(long)]
     pub height: Option<usize>,
-    /// image width in pixels [default: 704 kitti360, 512 cityscapes-dvps, 640 kitti-raw]
+    /// image width in pixels [default: 704 kitti360, 512 cityscapes(-dvps), 640 kitti-raw]
     #[arg(long)]
     pub width: Option<usize>,
     /// seed of every random choice; the same seed writes the same bytes

@@ -28,6 +28,9 @@ pub struct ScoreArgs {
     /// per-image median scaling of the predicted depth (self-supervised protocol)
     #[arg(long)]
     pub median_scaling: bool,
+    /// score depth only inside the Garg crop (Monodepth2's KITTI Eigen protocol)
+    #[arg(long)]
+    pub garg_crop: bool,
     /// depth range of the depth metrics, metres
     #[arg(long, default_value_t = 1e-3)]
     pub min_depth: f64,
@@ -69,6 +72,7 @@ pub fn run(args: &ScoreArgs) -> Result<()> {
         min_depth: args.min_depth,
         max_depth: args.max_depth,
         median_scaling: args.median_scaling,
+        garg_crop: args.garg_crop,
     };
     let opts = ScoreOptions {
         metrics: MetricsConfig::new(labels, depth),

@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use super::calib::{parse_poses, Kitti360Calib, KittiRawCalib};
+use super::cityscapes as cs;
 use super::cityscapes_dvps::{self as dvps, scan_split};
 use super::config::{DataConfig, DatasetConfig, DatasetKind};
 use super::io::{check_png, frame_path, list_frames, read_text, read_velodyne, PngKind};
 use super::kitti360 as k360;
 use super::kitti_raw as kraw;
-use super::pipeline::open_reader;
+use super::pipeline::{open_reader, Role};
 
 /// One problem: the file concerned and what is wrong.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
@@ -149,6 +150,7 @@ pub fn check_data(cfg: &DataConfig) -> CheckReport {
                 DatasetKind::Kitti360 => kitti360(&mut c, &root, &split, &d),
                 DatasetKind::CityscapesDvps => cityscapes_dvps(&mut c, &root, &split, &d),
                 DatasetKind::KittiRaw => kitti_raw(&mut c, &root, &split, &d),
+                DatasetKind::Cityscapes => cityscapes(&mut c, &root, &split),
             }
             splits.push((d.clone(), split, before));
         }
@@ -162,13 +164,26 @@ pub fn check_data(cfg: &DataConfig) -> CheckReport {
         if dirty {
             continue;
         }
-        match open_reader(cfg, &d, &split) {
-            Ok(r) if r.is_empty() => {
-                let what = format!("{label}: no usable sample ({})", r.stats().describe());
-                c.problem(Path::new(&d.root), what)
+        let role = if split == d.split {
+            Role::Train
+        } else {
+            Role::Val
+        };
+        let groups = d.groups();
+        for g in &groups {
+            let label = if groups.len() > 1 {
+                format!("{label} (horizon {})", g.horizons[0])
+            } else {
+                label.clone()
+            };
+            match open_reader(cfg, g, &split, role) {
+                Ok(r) if r.is_empty() => {
+                    let what = format!("{label}: no usable sample ({})", r.stats().describe());
+                    c.problem(Path::new(&d.root), what)
+                }
+                Ok(r) => samples.push((label, r.len())),
+                Err(e) => c.problem(Path::new(&d.root), format!("{label}: {e:#}")),
             }
-            Ok(r) => samples.push((label, r.len())),
-            Err(e) => c.problem(Path::new(&d.root), format!("{label}: {e:#}")),
         }
     }
     c.problems.sort();
@@ -412,6 +427,67 @@ fn kitti_raw(c: &mut Checker, root: &Path, split: &str, d: &DatasetConfig) {
             if c.exists(&scan, "LiDAR scan of a split entry") {
                 c.scan(scan);
             }
+        }
+    }
+}
+
+fn cityscapes(c: &mut Checker, root: &Path, split: &str) {
+    let gt = root.join("gtFine").join(split);
+    if !gt.is_dir() {
+        return c.problem(&gt, "missing Cityscapes gtFine split folder");
+    }
+    let (entries, odd) = match cs::scan(&gt, "_gtFine_labelIds.png") {
+        Ok(v) => v,
+        Err(e) => return c.error(&gt, e),
+    };
+    for p in odd {
+        c.problem(
+            &p,
+            "file name is not {city}_{seq:06}_{frame:06}_gtFine_labelIds.png",
+        );
+    }
+    let mut size = None;
+    for e in &entries {
+        let (city, seq) = (e.city.as_str(), e.seq.as_str());
+        // the snippet around the annotated frame: indices 0..30, the annotated one at 19
+        let first = e.frame - cs::ANNOTATED_INDEX;
+        for f in first..first + cs::SNIPPET_FRAMES {
+            let p = cs::image_path(root, split, city, seq, f);
+            if !p.is_file() {
+                c.problem(
+                    &p,
+                    format!(
+                        "missing frame {f} of the snippet of {}",
+                        cs::stem(city, seq, e.frame)
+                    ),
+                );
+                continue;
+            }
+            if size.is_none() {
+                size = image::image_dimensions(&p)
+                    .ok()
+                    .map(|(w, h)| (h as usize, w as usize));
+            }
+            c.png(p, PngKind::Rgb8, size);
+        }
+        for (what, kind) in [
+            ("labelIds", PngKind::Gray8),
+            ("instanceIds", PngKind::Gray16),
+        ] {
+            let p = cs::gt_path(root, split, city, seq, e.frame, what);
+            if c.exists(&p, "label of an annotated frame") {
+                c.png(p, kind, size);
+            }
+        }
+        let cam = cs::camera_path(root, split, city, seq, e.frame);
+        if c.exists(&cam, "camera file of an annotated frame") {
+            if let Err(err) = cs::read_camera(&cam) {
+                c.error(&cam, err);
+            }
+        }
+        let disp = cs::disparity_path(root, split, city, seq, e.frame);
+        if disp.is_file() {
+            c.png(disp, PngKind::Gray16, size);
         }
     }
 }

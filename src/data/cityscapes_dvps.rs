@@ -7,13 +7,17 @@
 //! metres·256, 0 invalid).
 //! Frames are grouped by S and ordered by F; F is the frame index within the 6-frame sequence,
 //! so horizons count DVPS frames (5 Cityscapes frames each). No calibration ships with the
-//! layout: `intrinsics` (config) are given for 1024×2048 and scaled to the tree's native size by
-//! the plain size ratio (as `pdcast gen-data` renders downscaled trees; 1 for real trees).
+//! layout: with `camera_dir` (Cityscapes' `camera/` folder) each sequence takes the intrinsics
+//! of its snippet's `{city}_{cityseq}_*_camera.json` (else of any file of its city), otherwise
+//! `intrinsics` (config) serve every city. Both are given for 1024×2048 and scaled to the tree's
+//! native size by the plain size ratio (as `pdcast gen-data` renders downscaled trees; 1 for
+//! real trees).
 use anyhow::{anyhow, bail, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use super::augment::{resize_image, resize_nearest, scale_intrinsics};
+use super::cityscapes as cs;
 use super::io::{read_gray16, read_rgb8};
 use super::labels::{LABEL_DIVISOR, VOID_PANOPTIC};
 use super::pipeline::{Reader, ReaderOptions};
@@ -97,11 +101,66 @@ pub fn split_dir(root: &Path, split: &str, split_file: &str) -> PathBuf {
     }
 }
 
+/// Camera files under a Cityscapes `camera/` folder: by (city, seq) and by city, first by name.
+struct CameraIndex {
+    by_seq: BTreeMap<(String, String), PathBuf>,
+    by_city: BTreeMap<String, PathBuf>,
+}
+
+impl CameraIndex {
+    fn scan(dir: &Path) -> Result<Self> {
+        let (mut by_seq, mut by_city) = (BTreeMap::new(), BTreeMap::new());
+        let rd = std::fs::read_dir(dir).map_err(|e| {
+            anyhow!(
+                "{}: cannot list camera folder (data.camera_dir): {e}",
+                dir.display()
+            )
+        })?;
+        let mut splits: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        splits.sort();
+        for split in splits.into_iter().filter(|p| p.is_dir()) {
+            let (found, _) = cs::scan(&split, "_camera.json")?;
+            for e in found {
+                let p = split.join(&e.city).join(format!(
+                    "{}_camera.json",
+                    cs::stem(&e.city, &e.seq, e.frame)
+                ));
+                by_city.entry(e.city.clone()).or_insert_with(|| p.clone());
+                by_seq.entry((e.city, e.seq)).or_insert(p);
+            }
+        }
+        Ok(Self { by_seq, by_city })
+    }
+
+    /// Intrinsics at 1024×2048 of the snippet `city`/`seq`.
+    fn intrinsics(&self, dir: &Path, city: &str, seq: &str) -> Result<[f64; 4]> {
+        let p = self
+            .by_seq
+            .get(&(city.to_string(), seq.to_string()))
+            .or_else(|| self.by_city.get(city))
+            .ok_or_else(|| {
+                anyhow!(
+                    "{}: no camera file for {city}_{seq} nor any of city {city} (data.camera_dir)",
+                    dir.display()
+                )
+            })?;
+        Ok(cs::read_camera(p)?.intrinsics)
+    }
+}
+
+/// (city, cityseq) of a stem `{S}_{F}_{city}_{seq}_{frame}`.
+fn city_seq(stem: &str) -> Option<(String, String)> {
+    let rest = stem.splitn(3, '_').nth(2)?;
+    let e = cs::parse_stem(rest)?;
+    Some((e.city, e.seq))
+}
+
 pub struct CityscapesDvps {
     dir: PathBuf,
     opts: ReaderOptions,
     native: (usize, usize),
-    intrinsics: [f64; 4],
+    /// per sequence: native intrinsics
+    intrinsics: Vec<[f64; 4]>,
     /// per sequence: (S, F → stem)
     seqs: Vec<(u64, BTreeMap<i64, String>)>,
     samples: Vec<(usize, i64)>,
@@ -127,17 +186,13 @@ impl CityscapesDvps {
         let (w, h) = image::image_dimensions(&p)
             .map_err(|e| anyhow!("{}: cannot read image size: {e}", p.display()))?;
         let native = (h as usize, w as usize);
-        // plain ratio, as `pdcast gen-data` renders downscaled trees (1 for real DVPS trees)
-        let (sx, sy) = (
-            native.1 as f64 / CITYSCAPES_SIZE.1 as f64,
-            native.0 as f64 / CITYSCAPES_SIZE.0 as f64,
-        );
-        let intrinsics = [
-            intrinsics[0] * sx,
-            intrinsics[1] * sy,
-            intrinsics[2] * sx,
-            intrinsics[3] * sy,
-        ];
+        let cameras = if opts.camera_dir.is_empty() {
+            None
+        } else {
+            let d = root.join(&opts.camera_dir);
+            Some((CameraIndex::scan(&d)?, d))
+        };
+        let mut per_seq = Vec::new();
         let mut stats = IndexStats::default();
         let (mut seqs, mut samples) = (Vec::new(), Vec::new());
         for (s, frames) in all {
@@ -158,6 +213,25 @@ impl CityscapesDvps {
                 &mut stats,
             );
             let si = seqs.len();
+            let k = match &cameras {
+                None => intrinsics,
+                Some((idx, d)) => {
+                    let stem = frames
+                        .values()
+                        .next()
+                        .map(|f| f.stem.as_str())
+                        .unwrap_or("");
+                    let (city, seq) = city_seq(stem).ok_or_else(|| {
+                        anyhow!(
+                            "{}: {stem}: no city and sequence in the name",
+                            dir.display()
+                        )
+                    })?;
+                    idx.intrinsics(d, &city, &seq)?
+                }
+            };
+            // plain ratio, as `pdcast gen-data` renders downscaled trees (1 for real DVPS trees)
+            per_seq.push(cs::to_native(k, native));
             samples.extend(
                 anchors
                     .into_iter()
@@ -170,7 +244,7 @@ impl CityscapesDvps {
             dir,
             opts,
             native,
-            intrinsics,
+            intrinsics: per_seq,
             seqs,
             samples,
             stats,
@@ -284,7 +358,7 @@ impl Reader for CityscapesDvps {
             images,
             labels,
             depth,
-            intrinsics: scale_intrinsics(self.intrinsics, self.native, feed),
+            intrinsics: scale_intrinsics(self.intrinsics[si], self.native, feed),
             cam_to_world: None,
         })
     }

@@ -20,6 +20,9 @@ pub enum DatasetKind {
     CityscapesDvps,
     /// KITTI raw with Eigen split files: `<date>/<drive>_sync/image_02/data`, velodyne
     KittiRaw,
+    /// Cityscapes: `leftImg8bit_sequence/` 30-frame snippets, `gtFine/` on the 20th frame,
+    /// `camera/` JSON per snippet, optional `disparity/`
+    Cityscapes,
 }
 
 impl DatasetKind {
@@ -28,6 +31,7 @@ impl DatasetKind {
             DatasetKind::Kitti360 => "kitti360",
             DatasetKind::CityscapesDvps => "cityscapes-dvps",
             DatasetKind::KittiRaw => "kitti-raw",
+            DatasetKind::Cityscapes => "cityscapes",
         }
     }
 }
@@ -41,6 +45,9 @@ pub enum EntryFrame {
     Anchor,
     /// the target at the largest horizon, t + max Δ (option (a): the Eigen GT frame)
     Target,
+    /// the target of every horizon: one batch group per horizon Δ with t = entry − Δ, so each
+    /// horizon is scored on the entry frames (the Eigen GT frames; Cityscapes' annotated frame)
+    EachTarget,
 }
 
 /// One extra dataset of a mixed-resolution run (an entry of `data.mixed`).
@@ -68,8 +75,14 @@ pub struct DatasetConfig {
     pub intrinsics: [f64; 4],
     /// keep every n-th anchor frame (e.g. 10 for a quick validation); default 1
     pub sample_stride: usize,
-    /// kitti-raw: a split entry names the anchor (default) or the target at the largest horizon
+    /// kitti-raw, cityscapes: what frame a split entry is (anchor, target, each-target)
     pub entry_frame: EntryFrame,
+    /// video frames per sequence step (past-frame spacing, horizon and photometric offset unit);
+    /// cityscapes only: Graber et al. observe every 3rd frame; default 1
+    pub frame_stride: usize,
+    /// cityscapes-dvps: Cityscapes `camera/` folder (camera_trainvaltest) whose per-snippet JSON
+    /// give each sequence its own intrinsics; empty = `intrinsics` for every city
+    pub camera_dir: String,
 }
 
 impl Default for DatasetConfig {
@@ -86,7 +99,28 @@ impl Default for DatasetConfig {
             intrinsics: CITYSCAPES_INTRINSICS,
             sample_stride: 1,
             entry_frame: EntryFrame::Anchor,
+            frame_stride: 1,
+            camera_dir: String::new(),
         }
+    }
+}
+
+impl DatasetConfig {
+    /// The batch groups of this dataset: itself, or with `entry_frame: each-target` one copy per
+    /// horizon Δ (horizons [Δ], entry = its target), so that every horizon is scored on the
+    /// split's entry frames.
+    pub fn groups(&self) -> Vec<DatasetConfig> {
+        if self.entry_frame != EntryFrame::EachTarget {
+            return vec![self.clone()];
+        }
+        self.horizons
+            .iter()
+            .map(|&h| DatasetConfig {
+                horizons: vec![h],
+                entry_frame: EntryFrame::Target,
+                ..self.clone()
+            })
+            .collect()
     }
 }
 
@@ -139,8 +173,13 @@ pub struct DataConfig {
     pub intrinsics: [f64; 4],
     /// keep every n-th anchor frame; default 1
     pub sample_stride: usize,
-    /// kitti-raw: a split entry names the anchor (default) or the target at the largest horizon
+    /// kitti-raw, cityscapes: what frame a split entry is: `anchor` (default), `target` (t =
+    /// entry − max Δ) or `each-target` (one batch group per horizon, t = entry − Δ)
     pub entry_frame: EntryFrame,
+    /// cityscapes: video frames per sequence step; Graber et al.: 3; default 1
+    pub frame_stride: usize,
+    /// cityscapes-dvps: Cityscapes `camera/` folder giving per-snippet intrinsics; default empty
+    pub camera_dir: String,
     /// further datasets trained in the same run (mixed resolution: one batch group each)
     pub mixed: Vec<DatasetConfig>,
     /// label set of the semantic targets: codeps14 | cityscapes19; CoDEPS default codeps14
@@ -196,6 +235,8 @@ impl Default for DataConfig {
             intrinsics: d.intrinsics,
             sample_stride: 1,
             entry_frame: EntryFrame::Anchor,
+            frame_stride: 1,
+            camera_dir: String::new(),
             mixed: Vec::new(),
             label_set: LabelSet::Codeps14,
             past_frames: 4,
@@ -234,6 +275,8 @@ impl DataConfig {
             intrinsics: self.intrinsics,
             sample_stride: self.sample_stride,
             entry_frame: self.entry_frame,
+            frame_stride: self.frame_stride,
+            camera_dir: self.camera_dir.clone(),
         };
         let mut all = vec![primary];
         all.extend(self.mixed.iter().cloned());
@@ -325,6 +368,15 @@ impl DataConfig {
             }
             if d.sample_stride == 0 {
                 bail!("{key}.sample_stride: must be at least 1");
+            }
+            if d.frame_stride == 0 || (d.frame_stride != 1 && d.kind != DatasetKind::Cityscapes) {
+                bail!(
+                    "{key}.frame_stride: {} (must be >= 1; only kind cityscapes reads every n-th frame)",
+                    d.frame_stride
+                );
+            }
+            if !d.camera_dir.is_empty() && d.kind != DatasetKind::CityscapesDvps {
+                bail!("{key}.camera_dir: only kind cityscapes-dvps reads a separate camera folder");
             }
             if d.intrinsics.iter().any(|v| !v.is_finite())
                 || d.intrinsics[0] <= 0.0

@@ -4,6 +4,7 @@ pub mod batch;
 pub mod bench;
 pub mod calib;
 pub mod check;
+pub mod cityscapes;
 pub mod cityscapes_dvps;
 pub mod config;
 pub mod io;

@@ -14,6 +14,7 @@ use super::augment::{
     flip_intrinsics, flip_rows, hwc_to_chw, resize_image, resize_nearest, scale_intrinsics, Crop,
     Jitter,
 };
+use super::cityscapes::Cityscapes;
 use super::cityscapes_dvps::CityscapesDvps;
 use super::config::{ColorJitterConfig, DataConfig, DatasetConfig, DatasetKind, EntryFrame};
 use super::kitti360::Kitti360;
@@ -37,6 +38,10 @@ pub struct ReaderOptions {
     pub sample_stride: usize,
     /// frames to subtract from a split entry to get its anchor (kitti-raw `entry_frame`)
     pub entry_shift: i64,
+    /// video frames per plan step (cityscapes `frame_stride`)
+    pub frame_stride: usize,
+    /// cityscapes-dvps: Cityscapes `camera/` folder for per-snippet intrinsics (empty: none)
+    pub camera_dir: String,
 }
 
 /// A dataset reader: indexed anchors → decoded clips at feed resolution.
@@ -60,8 +65,26 @@ pub enum Role {
     Val,
 }
 
-/// Open the reader of dataset `d` on `split`.
-pub fn open_reader(cfg: &DataConfig, d: &DatasetConfig, split: &str) -> Result<Box<dyn Reader>> {
+/// The frames a sample of dataset group `d` holds in `role`. An entry-defined split
+/// (`entry_frame` target / each-target: the Eigen test list, Cityscapes' annotated frames) is
+/// evaluated without photometric sources, so that only a missing past frame drops an entry.
+pub fn frame_plan(cfg: &DataConfig, d: &DatasetConfig, role: Role) -> FramePlan {
+    let entry_defined = d.entry_frame != EntryFrame::Anchor;
+    let sources: &[i64] = if role == Role::Val && entry_defined {
+        &[]
+    } else {
+        &d.photometric_offsets
+    };
+    FramePlan::new(cfg.past_frames, &d.horizons, sources)
+}
+
+/// Open the reader of dataset group `d` (one of [`DatasetConfig::groups`]) on `split`.
+pub fn open_reader(
+    cfg: &DataConfig,
+    d: &DatasetConfig,
+    split: &str,
+    role: Role,
+) -> Result<Box<dyn Reader>> {
     let root = Path::new(&d.root);
     if !root.is_dir() {
         bail!(
@@ -71,7 +94,7 @@ pub fn open_reader(cfg: &DataConfig, d: &DatasetConfig, split: &str) -> Result<B
         );
     }
     let opts = ReaderOptions {
-        plan: FramePlan::new(cfg.past_frames, &d.horizons, &d.photometric_offsets),
+        plan: frame_plan(cfg, d, role),
         feed: (d.resize[0], d.resize[1]),
         labels: cfg.label_set,
         max_depth: cfg.max_depth,
@@ -80,8 +103,12 @@ pub fn open_reader(cfg: &DataConfig, d: &DatasetConfig, split: &str) -> Result<B
         sample_stride: d.sample_stride,
         entry_shift: match d.entry_frame {
             EntryFrame::Anchor => 0,
-            EntryFrame::Target => d.horizons.iter().copied().max().unwrap_or(0),
+            EntryFrame::Target | EntryFrame::EachTarget => {
+                d.horizons.iter().copied().max().unwrap_or(0)
+            }
         },
+        frame_stride: d.frame_stride.max(1),
+        camera_dir: d.camera_dir.clone(),
     };
     let r: Box<dyn Reader> = match d.kind {
         DatasetKind::Kitti360 => Box::new(Kitti360::open(root, split, &d.split_file, opts)?),
@@ -93,6 +120,7 @@ pub fn open_reader(cfg: &DataConfig, d: &DatasetConfig, split: &str) -> Result<B
             opts,
         )?),
         DatasetKind::KittiRaw => Box::new(KittiRaw::open(root, split, &d.split_file, opts)?),
+        DatasetKind::Cityscapes => Box::new(Cityscapes::open(root, split, opts)?),
     };
     Ok(r)
 }
@@ -130,7 +158,7 @@ pub fn build_dataset(cfg: &DataConfig, role: Role) -> Result<PdDataset> {
     cfg.validate()?;
     let mut parts = Vec::new();
     let mut len = 0;
-    for d in cfg.datasets() {
+    for d in cfg.datasets().iter().flat_map(DatasetConfig::groups) {
         let split = if role == Role::Train {
             &d.split
         } else {
@@ -139,7 +167,7 @@ pub fn build_dataset(cfg: &DataConfig, role: Role) -> Result<PdDataset> {
         if split.is_empty() {
             continue;
         }
-        let reader = open_reader(cfg, &d, split)
+        let reader = open_reader(cfg, &d, split, role)
             .with_context(|| format!("{} {} split", d.kind.name(), split))?;
         if reader.is_empty() {
             bail!(
@@ -152,7 +180,7 @@ pub fn build_dataset(cfg: &DataConfig, role: Role) -> Result<PdDataset> {
                 reader.stats().describe()
             );
         }
-        let plan = FramePlan::new(cfg.past_frames, &d.horizons, &d.photometric_offsets);
+        let plan = frame_plan(cfg, &d, role);
         parts.push(Part {
             start: len,
             plan,
@@ -262,6 +290,24 @@ impl PdDataset {
         self.parts
             .iter()
             .map(|p| (p.reader.kind(), p.reader.len(), p.reader.stats()))
+            .collect()
+    }
+
+    /// One line per batch group: dataset, horizons, samples kept of the candidates and why the
+    /// others were dropped (for evaluation reports: e.g. Eigen entries without past frames).
+    pub fn describe_groups(&self) -> Vec<String> {
+        self.parts
+            .iter()
+            .map(|p| {
+                let st = p.reader.stats();
+                format!(
+                    "{} horizons {:?}: {} samples ({})",
+                    p.reader.kind().name(),
+                    p.plan.horizons,
+                    p.reader.len(),
+                    st.describe()
+                )
+            })
             .collect()
     }
 

@@ -21,6 +21,10 @@ pub struct DepthConfig {
     pub max_depth: f64,
     /// per-image median scaling (monocular self-supervised protocol)
     pub median_scaling: bool,
+    /// keep only the Garg/Eigen crop (Monodepth2 `evaluate_depth.py`: rows
+    /// [⌊0.40810811·H⌋, ⌊0.99189189·H⌋), columns [⌊0.03594771·W⌋, ⌊0.96405229·W⌋))
+    #[serde(default)]
+    pub garg_crop: bool,
 }
 
 impl Default for DepthConfig {
@@ -29,8 +33,18 @@ impl Default for DepthConfig {
             min_depth: 1e-3,
             max_depth: 80.0,
             median_scaling: false,
+            garg_crop: false,
         }
     }
+}
+
+/// The Garg crop of an H×W image: (row range, column range), Monodepth2's int casts.
+pub fn garg_crop((h, w): (i64, i64)) -> (std::ops::Range<i64>, std::ops::Range<i64>) {
+    let at = |f: f64, n: i64| (f * n as f64) as i64;
+    (
+        at(0.408_108_11, h)..at(0.991_891_89, h),
+        at(0.035_947_71, w)..at(0.964_052_29, w),
+    )
 }
 
 /// The seven Monodepth2 errors (a1..a3 as fractions).
@@ -114,7 +128,19 @@ pub fn median_scaled(gt: &Tensor, pred: &Tensor, cfg: &DepthConfig) -> Tensor {
 }
 
 fn valid_mask(g: &Tensor, cfg: &DepthConfig) -> Tensor {
-    g.ge(cfg.min_depth).logical_and(&g.le(cfg.max_depth))
+    let m = g.ge(cfg.min_depth).logical_and(&g.le(cfg.max_depth));
+    if !cfg.garg_crop || g.dim() < 2 {
+        return m;
+    }
+    let sz = g.size();
+    let (h, w) = (sz[sz.len() - 2], sz[sz.len() - 1]);
+    let (rows, cols) = garg_crop((h, w));
+    let crop = Tensor::zeros([h, w], (Kind::Bool, g.device()));
+    let _ = crop
+        .narrow(0, rows.start, rows.end - rows.start)
+        .narrow(1, cols.start, cols.end - cols.start)
+        .fill_(1);
+    m.logical_and(&crop)
 }
 
 /// Errors of one image, None without valid pixels. `gt`, `pred` any equal shape, metres.
@@ -258,6 +284,25 @@ mod tests {
             )
             .unwrap();
         assert_eq!(empty.compute(), None);
+    }
+
+    #[test]
+    fn garg_crop_is_monodepth2s() {
+        // Monodepth2 at the KITTI size 375×1242: rows 153..371, columns 44..1197
+        assert_eq!(garg_crop((375, 1242)), (153..371, 44..1197));
+        assert_eq!(garg_crop((192, 640)), (78..190, 23..616));
+        // an error outside the crop does not count
+        let gt = Tensor::ones([1, 1, 192, 640], (Kind::Double, tch::Device::Cpu));
+        let pred = gt.copy();
+        let _ = pred.get(0).get(0).get(0).fill_(50.0);
+        let cfg = DepthConfig {
+            garg_crop: true,
+            ..Default::default()
+        };
+        let e = image_errors(&gt.get(0), &pred.get(0), &cfg).unwrap();
+        assert_eq!(e.abs_rel, 0.0);
+        let e = image_errors(&gt.get(0), &pred.get(0), &DepthConfig::default()).unwrap();
+        assert!(e.abs_rel > 0.0);
     }
 
     #[test]

@@ -46,6 +46,8 @@ pub struct EvalOutcome {
     pub seconds: f64,
     /// the first validation sample, for `eval`'s picture
     pub first: Option<EvalSample>,
+    /// the validation data's batch groups, kept and dropped samples
+    pub groups: Vec<String>,
 }
 
 /// One validation sample as the labelled picture shows it (`[3, H, W]` frames in [0, 1],
@@ -166,6 +168,7 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
     let t0 = Instant::now();
     let labels = cfg.data.label_set;
     let ds = build_shared(&cfg.data, Role::Val).context("evaluation data (data.val_split)")?;
+    let groups = ds.describe_groups();
     let loader = Loader::new(ds, loader_options(&cfg.data, Role::Val, cfg.seed));
     let mcfg = MetricsConfig::new(labels, opts.depth);
     let (mut model_m, mut last_m) = (
@@ -240,5 +243,6 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
         samples,
         seconds: t0.elapsed().as_secs_f64(),
         first,
+        groups,
     })
 }

@@ -231,8 +231,15 @@ impl ForecastTask {
         })
     }
 
-    fn horizon_weight(&self, k: usize) -> f64 {
-        self.loss.horizon_weights.get(k).copied().unwrap_or(1.0)
+    /// `loss.horizon_weights` entry of horizon Δ (listed in `data.horizons` order; a batch
+    /// group may carry a subset of the horizons).
+    fn horizon_weight(&self, horizon: i64) -> f64 {
+        self.horizons
+            .iter()
+            .position(|&h| h == horizon)
+            .and_then(|k| self.loss.horizon_weights.get(k))
+            .copied()
+            .unwrap_or(1.0)
     }
 
     /// Poses T_{target->source} `[B, 4, 4]` for every photometric (target, source) frame pair of
@@ -400,7 +407,7 @@ impl ForecastTask {
         let mut total = Acc::default();
         for (k, t) in batch.targets.iter().enumerate() {
             let o = &out[&t.horizon];
-            let hw = self.horizon_weight(k);
+            let hw = self.horizon_weight(t.horizon);
             let mut tot = zero();
             if let Some((pl, sm)) = &photo_k[k] {
                 tot = tot + pl * w.photo + sm * w.smooth;

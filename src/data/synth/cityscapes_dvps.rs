@@ -12,25 +12,19 @@
 //! S counts sequences and F frames, both from 0 within each split folder (F runs on across the
 //! sequences of a split, so the next frame of a sequence is F+1 with the same S, as deeplab2
 //! looks it up). A sequence has 6 labelled frames 5 video frames apart (Cityscapes frames
-//! 4, 9, …, 29 of a snippet, 17 Hz), so consecutive files are 5/17 s apart. There is no
-//! calibration file in this layout: the intrinsics are Cityscapes' (fx 2262.52, fy 2265.30,
-//! u0 1096.98, v0 513.137 at 2048×1024; **UNVERIFIED** typical values) scaled to the size written.
+//! 4, 9, …, 29 of a snippet, 17 Hz), so consecutive files are 5/17 s apart. The layout has no
+//! calibration file; the camera is the city's (synthetic per-city intrinsics of
+//! [`super::cityscapes::city_camera`], scaled to the size written), and the tree carries the
+//! matching Cityscapes `camera/{split}/<city>/<city>_<cityseq>_<cityframe 19>_camera.json` files
+//! (camera_trainvaltest's layout) for the reader's `camera_dir`.
+use super::cityscapes::{camera_json, cameras, scaled, CITIES};
 use super::classes::{Class, DVPS_VOID, LABEL_DIVISOR};
 use super::generate::{self, GenRequest, SeqSpec};
-use super::math::{Affine, M3};
 use super::output::{
     self, camera_of, Manifest, ManifestClass, ManifestSequence, EXACT_DEPTH, POSES,
 };
-use super::render::Camera;
 use anyhow::Result;
 use std::path::Path;
-
-const NATIVE: (f64, f64) = (2048.0, 1024.0);
-const K_NATIVE: [f64; 4] = [2_262.52, 2_265.301_790_598_855_4, 1_096.98, 513.137];
-const CITIES: [&str; 3] = ["frankfurt", "lindau", "munster"];
-/// Camera mount on the vehicle (m, vehicle frame x forward / y left / z up) and its pitch (rad).
-const MOUNT: [f64; 3] = [1.7, 0.1, 1.22];
-const PITCH: f64 = 0.04;
 
 /// Name stem `<S>_<F>_<city>_<cityseq>_<cityframe>` of frame `f` of sequence `seq` (overall
 /// index), where `s_in_split` and `f_in_split` are the split-local S and F counters.
@@ -55,15 +49,6 @@ pub fn panoptic(class: Class, inst: u16) -> u16 {
 /// Writes the Cityscapes-DVPS tree of `req` under `root`; returns the manifest (not yet written).
 pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
     let (w, h) = (req.width, req.height);
-    let (sx, sy) = (w as f64 / NATIVE.0, h as f64 / NATIVE.1);
-    let [fx, fy, cx, cy] = [
-        K_NATIVE[0] * sx,
-        K_NATIVE[1] * sy,
-        K_NATIVE[2] * sx,
-        K_NATIVE[3] * sy,
-    ];
-    let axes = M3([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]);
-    let cam_to_vehicle = Affine::new(axes.mul(&M3::rot_x(-PITCH)), MOUNT);
     let dt = req.dataset.frame_interval();
     for split in ["train", "val"] {
         output::mkdir(&root.join(format!("video_sequence/{split}")))?;
@@ -80,25 +65,21 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         let (s_in_split, f0) = *c;
         *c = (s_in_split + 1, f0 + req.frames);
         let scene = generate::build_scene(req, i);
-        let mut cams = Vec::with_capacity(req.frames);
+        let intr = scaled(i, w, h);
+        let cams = cameras(&scene, req, intr, dt);
         let mut poses = String::new();
         let mut names = Vec::new();
-        for f in 0..req.frames {
-            let (p, yaw) = scene.ego.pose(f as f64 * dt);
-            let c2w = Affine::new(M3::rot_z(yaw), p).compose(&cam_to_vehicle);
-            poses += &generate::pose_line((f0 + f) as u64, &c2w);
-            cams.push(Camera {
-                width: w,
-                height: h,
-                fx,
-                fy,
-                cx,
-                cy,
-                pix_off: 0.0,
-                cam_to_world: c2w,
-            });
+        for (f, cam) in cams.iter().enumerate() {
+            poses += &generate::pose_line((f0 + f) as u64, &cam.cam_to_world);
             names.push((split.to_string(), stem(s_in_split, f0 + f, i, f)));
         }
+        let city = CITIES[i % CITIES.len()];
+        let cam_dir = root.join(format!("camera/{split}/{city}"));
+        output::mkdir(&cam_dir)?;
+        output::write_text(
+            &cam_dir.join(format!("{city}_{:06}_000019_camera.json", 100 + 7 * i)),
+            &camera_json(i),
+        )?;
         let pose_file = format!("{POSES}/{split}/{s_in_split:06}.txt");
         output::write_text(&root.join(&pose_file), &poses)?;
         seqs.push(ManifestSequence {
@@ -110,7 +91,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
                 names[0].1
             ),
             poses: pose_file,
-            camera: camera_of([fx, fy, cx, cy], 0.0),
+            camera: camera_of(intr, 0.0),
         });
         stems.push(names);
         specs.push(SeqSpec {
@@ -159,12 +140,13 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         frame_interval_s: dt,
         sequences: seqs,
         split_files: ["train", "val"].iter().map(|s| (s.to_string(), format!("video_sequence/{s}"))).collect(),
-        sidecars: vec![EXACT_DEPTH.into(), POSES.into(), output::MANIFEST.into()],
+        sidecars: vec![EXACT_DEPTH.into(), POSES.into(), "camera".into(), output::MANIFEST.into()],
         exact_depth: format!("{EXACT_DEPTH}/video_sequence/<split>/<stem>_depth.png: 16-bit PNG, camera z in metres x 256, 0 = sky (identical to the layout's own *_depth.png)"),
         classes: ManifestClass::all(),
         notes: vec![
             "panoptic: things (person 11, car 13) are trainId*1000+inst with inst >= 1, constant over a sequence; stuff is trainId*1000; parking (no trainId) is void 32000".into(),
             "with one sequence the val folder is empty; otherwise the last max(1, n/5) sequences are val".into(),
+            "camera/: Cityscapes camera JSON per sequence (its city, cityseq, frame 19) with synthetic per-city intrinsics (frankfurt, lindau, munster differ); set data.camera_dir to it".into(),
         ],
     })
 }

@@ -4,7 +4,7 @@ use super::math::Affine;
 use super::output::{self, Manifest};
 use super::render::{self, Camera, Frame};
 use super::scene::{self, Scene};
-use super::{cityscapes_dvps, kitti360, kitti_raw, lidar};
+use super::{cityscapes, cityscapes_dvps, kitti360, kitti_raw, lidar};
 use anyhow::{bail, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 /// Bumped whenever the bytes written for a given request change.
-pub const GENERATOR_VERSION: u32 = 1;
+pub const GENERATOR_VERSION: u32 = 2;
 
 /// Which real dataset's layout to write.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -20,6 +20,7 @@ pub enum Dataset {
     Kitti360,
     CityscapesDvps,
     KittiRaw,
+    Cityscapes,
 }
 
 impl FromStr for Dataset {
@@ -29,8 +30,9 @@ impl FromStr for Dataset {
             "kitti360" | "kitti-360" => Ok(Dataset::Kitti360),
             "cityscapes-dvps" => Ok(Dataset::CityscapesDvps),
             "kitti-raw" => Ok(Dataset::KittiRaw),
+            "cityscapes" => Ok(Dataset::Cityscapes),
             _ => bail!(
-                "dataset: unknown dataset '{s}' (expected kitti360, cityscapes-dvps or kitti-raw)"
+                "dataset: unknown dataset '{s}' (expected kitti360, cityscapes, cityscapes-dvps or kitti-raw)"
             ),
         }
     }
@@ -42,6 +44,7 @@ impl Dataset {
             Dataset::Kitti360 => "kitti360",
             Dataset::CityscapesDvps => "cityscapes-dvps",
             Dataset::KittiRaw => "kitti-raw",
+            Dataset::Cityscapes => "cityscapes",
         }
     }
 
@@ -50,24 +53,27 @@ impl Dataset {
     pub fn default_size(self) -> (usize, usize) {
         match self {
             Dataset::Kitti360 => (192, 704),
-            Dataset::CityscapesDvps => (256, 512),
+            Dataset::CityscapesDvps | Dataset::Cityscapes => (256, 512),
             Dataset::KittiRaw => (192, 640),
         }
     }
 
-    /// Default frames per sequence (Cityscapes-DVPS sequences have 6 labelled frames).
+    /// Default frames per sequence (Cityscapes-DVPS sequences have 6 labelled frames,
+    /// Cityscapes snippets 30 video frames).
     pub fn default_frames(self) -> usize {
         match self {
             Dataset::CityscapesDvps => 6,
+            Dataset::Cityscapes => 30,
             _ => 50,
         }
     }
 
     /// Seconds between written frames: 10 Hz for the KITTI cameras; Cityscapes-DVPS keeps every
-    /// 5th frame of the 17 Hz Cityscapes video.
+    /// 5th frame of the 17 Hz Cityscapes video; Cityscapes snippets keep every frame.
     pub fn frame_interval(self) -> f64 {
         match self {
             Dataset::CityscapesDvps => 5.0 / 17.0,
+            Dataset::Cityscapes => 1.0 / 17.0,
             _ => 0.1,
         }
     }
@@ -140,6 +146,7 @@ fn atomic_tree_then_manifest(req: &GenRequest) -> Result<()> {
             Dataset::Kitti360 => kitti360::write(root, req)?,
             Dataset::CityscapesDvps => cityscapes_dvps::write(root, req)?,
             Dataset::KittiRaw => kitti_raw::write(root, req)?,
+            Dataset::Cityscapes => cityscapes::write(root, req)?,
         };
         // the manifest is the last file written: a tree without it is incomplete
         manifest.write(root).map(|_| ())
@@ -152,6 +159,7 @@ pub fn scene_rng(seed: u64, dataset: Dataset, index: usize) -> ChaCha8Rng {
         Dataset::Kitti360 => 0x4b33_3630u64,
         Dataset::CityscapesDvps => 0x4456_5053,
         Dataset::KittiRaw => 0x4b52_4157,
+        Dataset::Cityscapes => 0x4353_3139,
     };
     let mut z = seed ^ tag.rotate_left(17) ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     // splitmix64 finaliser
@@ -251,8 +259,8 @@ mod tests {
     fn dataset_names_and_validation() {
         assert_eq!("kitti360".parse::<Dataset>().unwrap(), Dataset::Kitti360);
         assert_eq!("kitti-raw".parse::<Dataset>().unwrap(), Dataset::KittiRaw);
-        let e = "cityscapes".parse::<Dataset>().unwrap_err().to_string();
-        assert!(e.contains("dataset") && e.contains("cityscapes"));
+        let e = "cityscape".parse::<Dataset>().unwrap_err().to_string();
+        assert!(e.contains("dataset") && e.contains("cityscape"));
         let mut r = GenRequest {
             dataset: Dataset::Kitti360,
             out: "x".into(),

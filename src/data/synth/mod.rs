@@ -3,6 +3,7 @@
 //! Cityscapes-DVPS and KITTI raw, plus sidecars with the exact depth. See docs/datasets.md,
 //! "Synthetic trees".
 pub mod agents;
+pub mod cityscapes;
 pub mod cityscapes_dvps;
 pub mod classes;
 pub mod generate;
