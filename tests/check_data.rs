@@ -270,3 +270,69 @@ fn kitti_raw_jpeg_frames_are_decoded() {
         "{name} not reported:\n{stdout}"
     );
 }
+
+#[test]
+fn cityscapes_corruptions() {
+    let dir = tmp_dir("check_cityscapes");
+    let root = dir.join("cs");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_pdcast"))
+        .args([
+            "gen-data",
+            "cityscapes",
+            "--sequences",
+            "2",
+            "--height",
+            "32",
+        ])
+        .args(["--width", "64", "--threads", "1", "--out"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = dir.join("cfg.yaml");
+    write_config(
+        &cfg,
+        &format!(
+            "kind: cityscapes\nroot: {}\nresize: [32, 64]\nlabel_set: cityscapes19\nframe_stride: 3\n\
+             horizons: [0, 1, 3]\nentry_frame: each-target\n",
+            root.display()
+        ),
+    );
+    let out = check(&cfg);
+    assert!(out.status.success(), "{:?}", text(&out));
+    assert!(
+        text(&out)
+            .0
+            .contains("cityscapes val (horizon 3): 1 samples"),
+        "{:?}",
+        text(&out)
+    );
+    let seq = root.join("leftImg8bit_sequence/train/frankfurt");
+    std::fs::remove_file(seq.join("frankfurt_000000_000007_leftImg8bit.png")).unwrap();
+    let gt = root.join("gtFine/val/lindau/lindau_000000_000019_gtFine_instanceIds.png");
+    save_gray8(&gt, 64, 32, |_, _| 0);
+    write(
+        &root.join("camera/val/lindau/lindau_000000_000019_camera.json"),
+        "{\"intrinsic\": {\"fx\": 1}}",
+    );
+    let out = check(&cfg);
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    for (file, what) in [
+        ("frankfurt_000000_000007_leftImg8bit.png", "missing frame 7"),
+        (
+            "lindau_000000_000019_gtFine_instanceIds.png",
+            "expected 16-bit grey",
+        ),
+        (
+            "lindau_000000_000019_camera.json",
+            "missing or non-numeric intrinsic.fy",
+        ),
+    ] {
+        assert!(
+            stdout.lines().any(|l| l.contains(file) && l.contains(what)),
+            "{file}: {what}\n{stdout}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -34,7 +34,7 @@ fn fixture_args(dataset: &str) -> &'static [&'static str] {
             "--seed",
             "3",
         ],
-        "cityscapes-dvps" => &[
+        "cityscapes-dvps" | "cityscapes" => &[
             "--sequences",
             "2",
             "--height",
@@ -631,7 +631,7 @@ fn files(root: &Path) -> Vec<PathBuf> {
 #[test]
 fn same_seed_same_bytes_whatever_the_threads() {
     let dir = common::tmpdir("gen-determinism");
-    for ds in ["kitti360", "cityscapes-dvps", "kitti-raw"] {
+    for ds in ["kitti360", "cityscapes-dvps", "kitti-raw", "cityscapes"] {
         let a = fixture(ds);
         let b = dir.join(ds);
         gen(ds, &b, &[fixture_args(ds), &["--threads", "3"]].concat());
@@ -672,9 +672,16 @@ fn bad_arguments_exit_2_with_an_error_naming_them() {
     std::fs::write(nonempty.join("keep.txt"), "keep").unwrap();
     let o = |s: &Path| s.to_str().unwrap().to_string();
     let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["cityscape".into(), "--out".into(), o(&out)], "dataset"),
         (
-            vec!["cityscapes".into(), "--out".into(), o(&out)],
-            "dataset",
+            vec![
+                "cityscapes".into(),
+                "--frames".into(),
+                "19".into(),
+                "--out".into(),
+                o(&out),
+            ],
+            "--frames",
         ),
         (
             vec![
@@ -739,4 +746,62 @@ fn bad_arguments_exit_2_with_an_error_naming_them() {
         "leftover temporary trees"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn cityscapes_layout_labels_and_cameras() {
+    let root = fixture("cityscapes");
+    let files = files(&root);
+    // two snippets (frankfurt train, lindau val), 30 frames each, one annotated frame (19)
+    for (split, city) in [("train", "frankfurt"), ("val", "lindau")] {
+        let seq = |f: usize| {
+            PathBuf::from(format!(
+                "leftImg8bit_sequence/{split}/{city}/{city}_000000_{f:06}_leftImg8bit.png"
+            ))
+        };
+        assert!((0..30).all(|f| files.contains(&seq(f))), "{split}");
+        assert!(!files.contains(&seq(30)));
+        let a = format!("{city}_000000_000019");
+        let ids = png(&root.join(format!("gtFine/{split}/{city}/{a}_gtFine_labelIds.png")));
+        assert_eq!(ids.color(), ColorType::L8);
+        let ids = ids.into_luma8().into_raw();
+        let (_, inst) =
+            png16(&root.join(format!("gtFine/{split}/{city}/{a}_gtFine_instanceIds.png")));
+        let mut things = 0;
+        for (&id, &v) in ids.iter().zip(&inst) {
+            // things id·1000 + k (k from 0), every other pixel its plain id
+            if id == 24 || id == 26 {
+                assert_eq!(v / 1000, id as u16);
+                things += 1;
+            } else {
+                assert_eq!(v, id as u16);
+            }
+        }
+        assert!(things > 0, "{split}: no thing pixel");
+        let (_, disp) = png16(&root.join(format!("disparity/{split}/{city}/{a}_disparity.png")));
+        let (_, exact) = png16(&root.join(format!(
+            "synthetic_exact_depth/{split}/{city}/{a}_depth.png"
+        )));
+        assert!(disp.iter().zip(&exact).all(|(&d, &e)| (d == 0) == (e == 0)));
+        let cam: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(root.join(format!("camera/{split}/{city}/{a}_camera.json")))
+                .unwrap(),
+        )
+        .unwrap();
+        assert!(cam["intrinsic"]["fx"].as_f64().unwrap() > 2000.0);
+        assert_eq!(cam["extrinsic"]["baseline"].as_f64(), Some(0.209313));
+    }
+    let u0 = |split: &str, city: &str| {
+        let p = root.join(format!(
+            "camera/{split}/{city}/{city}_000000_000019_camera.json"
+        ));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        v["intrinsic"]["u0"].as_f64().unwrap()
+    };
+    assert_ne!(
+        u0("train", "frankfurt"),
+        u0("val", "lindau"),
+        "cameras differ per city"
+    );
 }
