@@ -330,38 +330,38 @@ fn run(args: &[String]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-/// check-data, one training step and eval of a shipped config; returns (report.md, metrics.json).
+/// check-data and one training step of each shipped config (sharing the data section), then
+/// one `eval` of all their checkpoints with the first config; returns (report.md, metrics.json).
 fn task(
-    config: &str,
+    configs: &[&str],
     root: &Path,
     resize: &str,
     eval_sets: &[&str],
     dir: &Path,
 ) -> (String, serde_json::Value) {
-    let cfg = common::repo(&format!("configs/{config}.yaml"));
-    let cfg = cfg.display().to_string();
-    let sets = tiny(root, resize);
-    let mut a: Vec<String> = vec!["check-data".into(), "--config".into(), cfg.clone()];
-    a.extend(sets.iter().cloned());
-    assert!(run(&a).contains("no problems"));
-    let run_dir = dir.join(format!("run-{config}"));
-    let mut a: Vec<String> = vec![
-        "train".into(),
-        "--config".into(),
-        cfg.clone(),
-        "--run-dir".into(),
-    ];
-    a.push(run_dir.display().to_string());
-    a.extend(sets.iter().cloned());
-    run(&a);
-    let out = dir.join(format!("eval-{config}"));
-    let mut a: Vec<String> = vec!["eval".into(), "--config".into(), cfg, "--checkpoint".into()];
-    a.push(
-        run_dir
-            .join("step-00000001.safetensors")
+    let path = |c: &str| {
+        common::repo(&format!("configs/{c}.yaml"))
             .display()
-            .to_string(),
-    );
+            .to_string()
+    };
+    let sets = tiny(root, resize);
+    let mut ckpts = vec![];
+    for config in configs {
+        let mut a: Vec<String> = vec!["check-data".into(), "--config".into(), path(config)];
+        a.extend(sets.iter().cloned());
+        assert!(run(&a).contains("no problems"));
+        let run_dir = dir.join(format!("run-{config}"));
+        let mut a: Vec<String> = vec!["train".into(), "--config".into(), path(config)];
+        a.extend(["--run-dir".into(), run_dir.display().to_string()]);
+        a.extend(sets.iter().cloned());
+        run(&a);
+        ckpts.push(run_dir.join("step-00000001.safetensors"));
+    }
+    let out = dir.join(format!("eval-{}", configs[0]));
+    let mut a: Vec<String> = vec!["eval".into(), "--config".into(), path(configs[0])];
+    for c in &ckpts {
+        a.extend(["--checkpoint".into(), c.display().to_string()]);
+    }
     a.extend(["--out".into(), out.display().to_string()]);
     a.extend(sets[..4].iter().cloned());
     a.extend(sets[sets.len() - 2..].iter().cloned());
@@ -393,7 +393,7 @@ fn each_task_trains_evaluates_and_writes_its_table() {
         &dir,
         &["--sequences", "3", "--height", "64", "--width", "128"],
     );
-    let (md, j) = task("pdcast_cityscapes", &cs, "[64,128]", &[], &dir);
+    let (md, j) = task(&["pdcast_cityscapes"], &cs, "[64,128]", &[], &dir);
     assert!(md.contains("Tab. II"), "{md}");
     assert!(
         md.contains("Δt=3 PQ Things") && md.contains("Δt=9 RQ Stuff"),
@@ -416,7 +416,7 @@ fn each_task_trains_evaluates_and_writes_its_table() {
         ],
     );
     let (md, j) = task(
-        "pdcast_kitti_eigen",
+        &["pdcast_kitti_eigen"],
         &kr,
         "[64,192]",
         &["data.val_split=test"],
@@ -435,17 +435,28 @@ fn each_task_trains_evaluates_and_writes_its_table() {
     for h in j["horizons"].as_object().unwrap().values() {
         assert!(h["depth"]["abs_rel"].as_f64().unwrap().is_finite());
     }
-    // Tab. I, Cityscapes rows: Cityscapes-DVPS, t+1 / t+2, PDCast and a baseline in one table
+    // Tab. I, Cityscapes rows: Cityscapes-DVPS, t+1 / t+2, PDCast and the Oracle in one table
     let dv = gen(
         "cityscapes-dvps",
         &dir,
         &["--sequences", "3", "--height", "64", "--width", "128"],
     );
-    let (md, j) = task("pdcast_cityscapes_dvps", &dv, "[64,128]", &[], &dir);
+    let (md, j) = task(
+        &["pdcast_cityscapes_dvps", "oracle_cityscapes_dvps"],
+        &dv,
+        "[64,128]",
+        &[],
+        &dir,
+    );
     assert!(
         md.contains("PDC-Q t+2") && md.contains("\"Δt = 5\""),
         "{md}"
     );
+    assert!(
+        md.contains("| oracle |") && md.contains("t+0 prediction of oracle"),
+        "{md}"
+    );
     assert_eq!(horizons(&j), keys(&[0, 1, 2]));
+    assert_eq!(j["rows"][0]["model"], "oracle");
     let _ = std::fs::remove_dir_all(&dir);
 }
