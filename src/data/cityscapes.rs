@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use super::augment::{resize_image, resize_nearest, scale_intrinsics};
 use super::cityscapes_dvps::CITYSCAPES_SIZE;
 use super::config::DatasetKind;
-use super::io::{read_gray16, read_gray8, read_rgb8, read_text};
+use super::io::{check_size, read_gray16, read_gray8, read_rgb8, read_text};
 use super::labels::LABEL_DIVISOR;
 use super::pipeline::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats, Labels};
@@ -250,15 +250,7 @@ impl Cityscapes {
     }
 
     fn check_size(&self, p: &Path, h: usize, w: usize) -> Result<()> {
-        if (h, w) != self.native {
-            bail!(
-                "{}: is {w}x{h}, the split's images are {}x{}",
-                p.display(),
-                self.native.1,
-                self.native.0
-            );
-        }
-        Ok(())
+        check_size(p, (h, w), self.native)
     }
 
     /// Label ids → trainIds of the label set; instanceIds `id·1000 + k` → key id·1000 + k + 1 on

@@ -12,13 +12,13 @@
 //! `intrinsics` (config) serve every city. Both are given for 1024×2048 and scaled to the tree's
 //! native size by the plain size ratio (as `pdcast gen-data` renders downscaled trees; 1 for
 //! real trees).
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use super::augment::{resize_image, resize_nearest, scale_intrinsics};
 use super::cityscapes as cs;
-use super::io::{read_gray16, read_rgb8};
+use super::io::{check_size, read_gray16, read_rgb8};
 use super::labels::{LABEL_DIVISOR, VOID_PANOPTIC};
 use super::pipeline::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats, Labels};
@@ -263,15 +263,7 @@ impl CityscapesDvps {
     }
 
     fn check_size(&self, p: &Path, h: usize, w: usize) -> Result<()> {
-        if (h, w) != self.native {
-            bail!(
-                "{}: is {w}x{h}, the split's images are {}x{}",
-                p.display(),
-                self.native.1,
-                self.native.0
-            );
-        }
-        Ok(())
+        check_size(p, (h, w), self.native)
     }
 
     /// class·1000+instance → (label-set trainId, instance key); key = value + 1 so that the

@@ -155,6 +155,19 @@ pub fn frame_path(dir: &Path, frame: i64, ext: &str) -> PathBuf {
 }
 
 /// Read a text file, naming it on failure.
+/// An error naming `path` when a decoded plane of (h, w) is not the split's `native` size.
+pub fn check_size(path: &Path, (h, w): (usize, usize), native: (usize, usize)) -> Result<()> {
+    if (h, w) != native {
+        bail!(
+            "{}: is {w}x{h}, the split's images are {}x{}",
+            path.display(),
+            native.1,
+            native.0
+        );
+    }
+    Ok(())
+}
+
 pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))
 }

@@ -167,14 +167,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             camera: camera_of(intr, 0.0),
         });
         names.push((split, city, seq));
-        specs.push(SeqSpec {
-            index: i,
-            scene,
-            cams,
-            cam_to_velo: None,
-            skip_first_col: false,
-            dt,
-        });
+        specs.push(SeqSpec::camera_only(i, scene, cams, dt));
     }
     generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, _| {
         let (split, city, seq) = &names[sp.index];
@@ -218,14 +211,6 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         )
     })?;
     Ok(Manifest {
-        generator: "pdcast gen-data".into(),
-        generator_version: generate::GENERATOR_VERSION,
-        dataset: req.dataset.name().into(),
-        seed: req.seed,
-        height: h,
-        width: w,
-        frame_interval_s: dt,
-        sequences: seqs,
         split_files: ["train", "val"].iter().map(|s| (s.to_string(), format!("gtFine/{s}"))).collect(),
         sidecars: vec![EXACT_DEPTH.into(), POSES.into(), output::MANIFEST.into()],
         exact_depth: format!("{EXACT_DEPTH}/<split>/<city>/<city>_<seq>_000019_depth.png: 16-bit PNG, camera z in metres x 256 of the annotated frame, 0 = sky"),
@@ -236,6 +221,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             "camera: synthetic per-city intrinsics (frankfurt, lindau, munster differ), baseline 0.209313 m; not the real cities' values".into(),
             "not written: gtFine color/polygons, leftImg8bit/ (the annotated frames are inside leftImg8bit_sequence), rightImg8bit, vehicle/".into(),
         ],
+        ..Manifest::common(req, seqs)
     })
 }
 

@@ -94,14 +94,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             camera: camera_of(intr, 0.0),
         });
         stems.push(names);
-        specs.push(SeqSpec {
-            index: i,
-            scene,
-            cams,
-            cam_to_velo: None,
-            skip_first_col: false,
-            dt,
-        });
+        specs.push(SeqSpec::camera_only(i, scene, cams, dt));
     }
     generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, _| {
         let (split, stem) = &stems[sp.index][f];
@@ -131,14 +124,6 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         )
     })?;
     Ok(Manifest {
-        generator: "pdcast gen-data".into(),
-        generator_version: generate::GENERATOR_VERSION,
-        dataset: req.dataset.name().into(),
-        seed: req.seed,
-        height: h,
-        width: w,
-        frame_interval_s: dt,
-        sequences: seqs,
         split_files: ["train", "val"].iter().map(|s| (s.to_string(), format!("video_sequence/{s}"))).collect(),
         sidecars: vec![EXACT_DEPTH.into(), POSES.into(), "camera".into(), output::MANIFEST.into()],
         exact_depth: format!("{EXACT_DEPTH}/video_sequence/<split>/<stem>_depth.png: 16-bit PNG, camera z in metres x 256, 0 = sky (identical to the layout's own *_depth.png)"),
@@ -148,6 +133,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             "with one sequence the val folder is empty; otherwise the last max(1, n/5) sequences are val".into(),
             "camera/: Cityscapes camera JSON per sequence (its city, cityseq, frame 19) with synthetic per-city intrinsics (frankfurt, lindau, munster differ); set data.camera_dir to it".into(),
         ],
+        ..Manifest::common(req, seqs)
     })
 }
 

@@ -213,6 +213,20 @@ pub struct SeqSpec {
     pub dt: f64,
 }
 
+impl SeqSpec {
+    /// A sequence without a Velodyne (the Cityscapes layouts).
+    pub fn camera_only(index: usize, scene: Scene, cams: Vec<Camera>, dt: f64) -> Self {
+        Self {
+            index,
+            scene,
+            cams,
+            cam_to_velo: None,
+            skip_first_col: false,
+            dt,
+        }
+    }
+}
+
 /// Renders every frame of every sequence on the thread pool and hands each to `write` with its
 /// LiDAR scan (empty when the sequence has no Velodyne).
 pub fn render_frames(

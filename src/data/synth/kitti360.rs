@@ -308,14 +308,6 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         )
     })?;
     Ok(Manifest {
-        generator: "pdcast gen-data".into(),
-        generator_version: generate::GENERATOR_VERSION,
-        dataset: req.dataset.name().into(),
-        seed: req.seed,
-        height: h,
-        width: w,
-        frame_interval_s: dt,
-        sequences: seqs,
         split_files: ["train", "val"]
             .iter()
             .map(|s| (s.to_string(), format!("{sem_root}/2013_05_28_drive_{s}_frames.txt")))
@@ -328,6 +320,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             "not written: image_01 / fisheye images, confidence/, instanceDict.json, sick_points, oxts, data_3d_semantics".into(),
             "LiDAR in view = one return per pixel centre on the beam rows; projecting with R_rect_00 * inv(cam_to_velo) and K = P_rect_00[:3,:3] gives the sidecar depth at those pixels".into(),
         ],
+        ..Manifest::common(req, seqs)
     })
 }
 

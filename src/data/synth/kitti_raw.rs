@@ -280,14 +280,6 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         )
     })?;
     Ok(Manifest {
-        generator: "pdcast gen-data".into(),
-        generator_version: generate::GENERATOR_VERSION,
-        dataset: req.dataset.name().into(),
-        seed: req.seed,
-        height: h,
-        width: w,
-        frame_interval_s: dt,
-        sequences: seqs,
         split_files: SPLIT_FILES.iter().map(|(s, f)| (s.to_string(), f.to_string())).collect(),
         sidecars: vec![EXACT_DEPTH.into(), POSES.into(), "splits".into(), output::MANIFEST.into()],
         exact_depth: format!("{EXACT_DEPTH}/<date>/<drive>/image_02/<frame:010>.png: 16-bit PNG, camera-2 z (= Velodyne x) in metres x 256, 0 = sky"),
@@ -297,6 +289,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
             "pixel index i is projected coordinate i + 1 (monodepth2 round(u) - 1); column 0 gets no LiDAR return (monodepth2 sub2ind quirk)".into(),
             "not written: image_00/01/03, oxts, timestamps_start/end; no labels (KITTI raw has none)".into(),
         ],
+        ..Manifest::common(req, seqs)
     })
 }
 

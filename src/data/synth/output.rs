@@ -1,6 +1,7 @@
 //! Writing a tree: the temporary-directory-then-rename protocol, PNG / text / velodyne `.bin`
 //! encoders, the per-frame thread pool, and the `synthetic_manifest.json` sidecar.
 use super::classes::Class;
+use super::generate::{GenRequest, GENERATOR_VERSION};
 use anyhow::{bail, Context, Result};
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
@@ -264,6 +265,26 @@ pub struct Manifest {
 }
 
 impl Manifest {
+    /// The fields every writer fills alike (request, size, frame interval, sequences); the
+    /// layout-specific ones empty.
+    pub fn common(req: &GenRequest, sequences: Vec<ManifestSequence>) -> Self {
+        Self {
+            generator: "pdcast gen-data".into(),
+            generator_version: GENERATOR_VERSION,
+            dataset: req.dataset.name().into(),
+            seed: req.seed,
+            height: req.height,
+            width: req.width,
+            frame_interval_s: req.dataset.frame_interval(),
+            sequences,
+            split_files: BTreeMap::new(),
+            sidecars: Vec::new(),
+            exact_depth: String::new(),
+            classes: Vec::new(),
+            notes: Vec::new(),
+        }
+    }
+
     /// Writes the manifest (the last file of a tree).
     pub fn write(&self, root: &Path) -> Result<PathBuf> {
         let path = root.join(MANIFEST);
