@@ -26,6 +26,21 @@ pub struct TemporalConfig {
     /// DPC branch width as a multiple of the scale's channels C_s (APSNet pattern, see
     /// docs/architecture.md)
     pub dpc_branch_mult: f64,
+    /// initialisation (the paper gives none): `default` = random (timm's Swin init, tch's
+    /// Kaiming-uniform reduction); `copy` = the module starts as the newest frame's features
+    /// normalised per position: Swin blocks with zeroed residual branches and a merge reduction
+    /// that selects the F_t half, so an untrained module passes F_t on as the Oracle's encoder
+    /// output reaches its decoders
+    pub init: TemporalInit,
+}
+
+/// `model.temporal.init`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TemporalInit {
+    #[default]
+    Default,
+    Copy,
 }
 
 impl Default for TemporalConfig {
@@ -33,6 +48,7 @@ impl Default for TemporalConfig {
         Self {
             depth: 2,
             dpc_branch_mult: 1.0,
+            init: TemporalInit::Default,
         }
     }
 }
@@ -53,7 +69,7 @@ impl TemporalScale {
         let branch = ((c as f64 * cfg.dpc_branch_mult).round() as i64).max(1);
         let dpc = Dpc::new(&p / "dpc", (past - 1) * c, branch, c);
         let bcfg = BlockConfig::new(2 * c, 2 * heads);
-        let blocks = (0..cfg.depth)
+        let blocks: Vec<SwinTransformerBlock> = (0..cfg.depth)
             .map(|j| SwinTransformerBlock::new(&p / "blocks" / j, &bcfg, j % 2 == 1, 0.0))
             .collect();
         let ln = nn::LayerNormConfig {
@@ -70,6 +86,18 @@ impl TemporalScale {
                 ..Default::default()
             },
         );
+        if cfg.init == TemporalInit::Copy {
+            for b in &blocks {
+                b.zero_residual_branches();
+            }
+            tch::no_grad(|| {
+                // weight [C, 2C]: input = LN(cat[context (C), F_t (C)]) -> its F_t half
+                let mut w = merge_reduction.ws.shallow_clone();
+                let _ = w.zero_();
+                w.narrow(1, c, c)
+                    .copy_(&Tensor::eye(c, (w.kind(), w.device())));
+            });
+        }
         Self {
             dpc,
             blocks,
@@ -160,5 +188,32 @@ mod tests {
         assert_eq!(d0, 0.0);
         assert!(vs.variables().contains_key("merge.reduction.weight"));
         assert!(vs.variables().contains_key("blocks.1.attn.qkv.weight"));
+    }
+
+    #[test]
+    fn copy_init_passes_the_normalised_current_frame() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = TemporalConfig {
+            init: TemporalInit::Copy,
+            ..Default::default()
+        };
+        let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
+        let f = Tensor::randn([2, 4, 8, 5, 9], (Kind::Float, Device::Cpu));
+        let y = m.forward_t(&f, false);
+        // the merge LayerNorm over cat[context, F_t] (weight 1, bias 0), its F_t half
+        let ctx = m
+            .dpc
+            .forward_t(&f.narrow(1, 0, 3).reshape([2, 24, 5, 9]), false);
+        let (x, h, w) = nchw_to_tokens(&Tensor::cat(&[ctx, f.select(1, 3)], 1));
+        let want = tokens_to_nchw(&m.merge_norm.forward(&x).narrow(2, 8, 8), h, w);
+        let d = (&y - &want).abs().max().double_value(&[]);
+        assert!(d < 1e-5, "{d}");
+        // trainable: every parameter of the blocks and the reduction gets a gradient
+        let loss = m.forward_t(&f, true).pow_tensor_scalar(2).sum(Kind::Float);
+        loss.backward();
+        let g = vs.variables()["merge.reduction.weight"].grad();
+        assert!(g.narrow(1, 0, 8).abs().sum(Kind::Float).double_value(&[]) > 0.0);
+        let g = vs.variables()["blocks.0.mlp.fc2.weight"].grad();
+        assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0);
     }
 }

@@ -23,6 +23,23 @@ pub struct WindowAttention {
     proj_drop: f64,
 }
 
+/// Zero a linear layer's weight and bias (a residual branch that starts as nothing).
+pub(crate) fn zero_linear(l: &nn::Linear) {
+    tch::no_grad(|| {
+        let _ = l.ws.shallow_clone().zero_();
+        if let Some(b) = &l.bs {
+            let _ = b.shallow_clone().zero_();
+        }
+    });
+}
+
+impl WindowAttention {
+    /// Zero the output projection: the attention branch adds nothing until trained.
+    pub(crate) fn zero_output(&self) {
+        zero_linear(&self.proj);
+    }
+}
+
 /// OFF `_init_weights`: Linear weights trunc_normal(std .02) — timm's `trunc_normal_` cuts at ±2
 /// absolute, i.e. ±100 std, so a plain normal — and zero biases.
 pub(crate) fn linear_init(p: nn::Path, in_dim: i64, out_dim: i64, bias: bool) -> nn::Linear {

@@ -85,6 +85,13 @@ impl Mlp {
     }
 }
 
+impl Mlp {
+    /// Zero `fc2`: the MLP branch adds nothing until trained.
+    pub(crate) fn zero_output(&self) {
+        super::attention::zero_linear(&self.fc2);
+    }
+}
+
 impl nn::ModuleT for Mlp {
     fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
         // [..., C] -> [..., C]
@@ -114,6 +121,13 @@ pub struct SwinTransformerBlock {
 }
 
 impl SwinTransformerBlock {
+    /// Zero both residual branches (attention output projection, MLP `fc2`), so the block starts
+    /// as the identity (the "zero-init residual" of ReZero / Goyal et al.).
+    pub fn zero_residual_branches(&self) {
+        self.attn.zero_output();
+        self.mlp.zero_output();
+    }
+
     /// A block at `p`; `shifted` selects SW-MSA (odd blocks of a stage), `drop_path` is its
     /// stochastic-depth rate.
     pub fn new(p: nn::Path, cfg: &BlockConfig, shifted: bool, drop_path: f64) -> Self {
