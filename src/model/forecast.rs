@@ -64,16 +64,8 @@ impl ForecastScale {
         let bcfg = BlockConfig::new(e, heads);
         let proj_out = nn::linear(&p / "proj_out", e + c, c, Default::default());
         if cfg.init == ForecastInit::Copy {
-            tch::no_grad(|| {
-                // weight [C, E + C]: input = cat[swin (E), F_t (C)] -> F_t
-                let mut w = proj_out.ws.shallow_clone();
-                let _ = w.zero_();
-                w.narrow(1, e, c)
-                    .copy_(&Tensor::eye(c, (w.kind(), w.device())));
-                if let Some(b) = &proj_out.bs {
-                    let _ = b.shallow_clone().zero_();
-                }
-            });
+            // input cat[swin (E), F_t (C)] -> F_t
+            crate::model::layers::select_input_init(&proj_out, e);
         }
         Self {
             proj_in: nn::linear(&p / "proj_in", c, e, Default::default()),

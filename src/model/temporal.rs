@@ -90,13 +90,8 @@ impl TemporalScale {
             for b in &blocks {
                 b.zero_residual_branches();
             }
-            tch::no_grad(|| {
-                // weight [C, 2C]: input = LN(cat[context (C), F_t (C)]) -> its F_t half
-                let mut w = merge_reduction.ws.shallow_clone();
-                let _ = w.zero_();
-                w.narrow(1, c, c)
-                    .copy_(&Tensor::eye(c, (w.kind(), w.device())));
-            });
+            // input LN(cat[context (C), F_t (C)]) -> its F_t half
+            crate::model::layers::select_input_init(&merge_reduction, c);
         }
         Self {
             dpc,

@@ -32,9 +32,14 @@ fn stem(s_in_split: usize, f_in_split: usize, seq: usize, f: usize) -> String {
     let city = CITIES[seq % CITIES.len()];
     format!(
         "{s_in_split:06}_{f_in_split:06}_{city}_{:06}_{:06}",
-        100 + 7 * seq,
+        cityseq(seq),
         4 + 5 * f
     )
+}
+
+/// The Cityscapes sequence number written for sequence `seq`.
+fn cityseq(seq: usize) -> usize {
+    100 + 7 * seq
 }
 
 /// The panoptic value of a pixel: trainId·1000 + instance, void 32000.
@@ -77,7 +82,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         let cam_dir = root.join(format!("camera/{split}/{city}"));
         output::mkdir(&cam_dir)?;
         output::write_text(
-            &cam_dir.join(format!("{city}_{:06}_000019_camera.json", 100 + 7 * i)),
+            &cam_dir.join(format!("{city}_{:06}_000019_camera.json", cityseq(i))),
             &camera_json(i),
         )?;
         let pose_file = format!("{POSES}/{split}/{s_in_split:06}.txt");
