@@ -18,7 +18,7 @@ NPROC ?= 1
 TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
-.PHONY: setup build test test-one demo train-kitti train-smoke smoke-data bench benchmark lint fmt doctor
+.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark lint fmt doctor
 
 setup: $(STAMP)
 
@@ -32,6 +32,11 @@ build: setup
 
 test: build
 	$(CARGO) test --release -- --test-threads=1
+
+# The suite uncapped and with libtorch's instruction sets capped one level down, each
+# comparison's measured difference side by side (out/test-isa/table.md; docs/benchmarks.md).
+test-isa: build
+	bash tools/test_isa.sh $(CARGO_ENV) cargo
 
 # One test target or filter: make test-one T=engine_resume [F=filter]
 test-one: build

@@ -46,23 +46,50 @@ fn stacked_decoding_equals_one_horizon_at_a_time() {
     ] {
         let (_, task, batch) = setup(model);
         let horizons = batch.horizons();
+        let flat = |o: &pdcast::model::task::HorizonOutputs| {
+            let mut v: Vec<Tensor> = o.disp.iter().map(Tensor::shallow_clone).collect();
+            v.extend([o.semantic.shallow_clone(), o.center.shallow_clone()]);
+            v.push(o.offset.shallow_clone());
+            v
+        };
         let all = tch::no_grad(|| task.forward(&batch, false)).unwrap();
-        let mut worst: f64 = 0.0;
-        for &h in &horizons {
-            let frames =
-                pdcast::model::task::model_frames(task.model.as_ref(), &batch, &[h]).unwrap();
-            let one = tch::no_grad(|| task.model.forward_t(&frames, &[h], false));
-            let (a, b) = (&all[&h], &one[&h]);
-            for (x, y) in a.disp.iter().zip(&b.disp) {
-                worst = worst.max(max_diff(x, y));
+        let all: Vec<Tensor> = horizons.iter().flat_map(|h| flat(&all[h])).collect();
+        // the reference: one horizon at a time
+        let per_horizon = || -> Vec<Tensor> {
+            let mut v = vec![];
+            for &h in &horizons {
+                let frames =
+                    pdcast::model::task::model_frames(task.model.as_ref(), &batch, &[h]).unwrap();
+                let one = tch::no_grad(|| task.model.forward_t(&frames, &[h], false));
+                v.extend(flat(&one[&h]));
             }
-            worst = worst
-                .max(max_diff(&a.semantic, &b.semantic))
-                .max(max_diff(&a.center, &b.center))
-                .max(max_diff(&a.offset, &b.offset));
-        }
+            v
+        };
+        let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| max_diff(x, y))
+                .fold(0.0, f64::max)
+        };
+        let one = per_horizon();
+        let worst = worst_of(&all, &one);
+        // Floor: the reference at another thread count. Stacking horizons changes the batch of
+        // every decoder convolution (other kernels, other blocking), a reordering like the one
+        // threads cause, so tol = 4 × floor, and at least 4 × 64 ulp of the largest output.
+        let floor = common::thread_floor(per_horizon, worst_of);
+        let scale = one
+            .iter()
+            .map(|t| t.abs().max().double_value(&[]))
+            .fold(0.0, f64::max);
+        let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
+        common::measured(
+            &format!("batched_paths/stacked decoding {model}"),
+            worst,
+            floor,
+            tol,
+        );
         println!("{model}: stacked vs per-horizon decoding, max |Δ| = {worst:.3e}");
-        assert!(worst <= 1e-4, "{model}: {worst}");
+        assert!(worst <= tol, "{model}: {worst} > {tol} (floor {floor})");
     }
 }
 
@@ -72,23 +99,38 @@ fn batched_poses_and_photometric_loss_equal_per_horizon_calls() {
     // poses: one call on the distinct pairs vs Monodepth2's predict_pose per (target, source)
     let poses = tch::no_grad(|| task.poses(&batch, false));
     let norm = |x: &Tensor| (x - 0.45) / 0.225;
-    let mut worst_pose: f64 = 0.0;
-    for (k, t) in batch.targets.iter().enumerate() {
-        for (j, &s) in t.sources.iter().enumerate() {
-            let past = batch.frame_offsets[s as usize] < batch.frame_offsets[t.frame as usize];
-            let one = tch::no_grad(|| {
-                task.pose.predict_pose(
-                    &norm(&batch.frames.select(1, t.frame)),
-                    &norm(&batch.frames.select(1, s)),
-                    past,
-                    false,
-                )
-            });
-            worst_pose = worst_pose.max(max_diff(&poses[k][j], &one));
+    let per_pair = || -> Vec<Tensor> {
+        let mut v = vec![];
+        for t in &batch.targets {
+            for &s in &t.sources {
+                let past = batch.frame_offsets[s as usize] < batch.frame_offsets[t.frame as usize];
+                v.push(tch::no_grad(|| {
+                    task.pose.predict_pose(
+                        &norm(&batch.frames.select(1, t.frame)),
+                        &norm(&batch.frames.select(1, s)),
+                        past,
+                        false,
+                    )
+                }));
+            }
         }
-    }
+        v
+    };
+    let batched: Vec<Tensor> = poses.iter().flatten().map(Tensor::shallow_clone).collect();
+    let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| max_diff(x, y))
+            .fold(0.0, f64::max)
+    };
+    let worst_pose = worst_of(&batched, &per_pair());
+    // floor: the per-pair reference at another thread count; poses are 4×4 transforms with
+    // entries ≤ ~1, rounding counted at scale 1
+    let floor = common::thread_floor(per_pair, worst_of);
+    let tol = common::tol_from_floor(floor, 4.0, 64.0, 1.0);
+    common::measured("batched_paths/poses", worst_pose, floor, tol);
     println!("poses: batched distinct pairs vs per pair, max |Δ| = {worst_pose:.3e}");
-    assert!(worst_pose <= 1e-5, "{worst_pose}");
+    assert!(worst_pose <= tol, "{worst_pose} > {tol} (floor {floor})");
 
     // photometric terms: all horizons in one grouped call vs one call per horizon
     let out = tch::no_grad(|| task.forward(&batch, false)).unwrap();
@@ -110,17 +152,39 @@ fn batched_poses_and_photometric_loss_equal_per_horizon_calls() {
     })
     .unwrap();
     assert_eq!(photo.size(), [ks.len() as i64]);
-    let mut worst: f64 = 0.0;
-    for &k in &ks {
-        let (p1, s1) = tch::no_grad(|| {
-            task.photometric_terms(&batch, &[k], &disps[k..=k], &poses, Some(&zeros(1)))
-        })
-        .unwrap();
-        worst = worst
-            .max(max_diff(&photo.get(k as i64), &p1.get(0)))
-            .max(max_diff(&smooth.get(k as i64), &s1.get(0)));
-        assert!(p1.double_value(&[0]) > 0.0);
-    }
+    let per_horizon = || -> Vec<Tensor> {
+        let mut v = vec![];
+        for &k in &ks {
+            let (p1, s1) = tch::no_grad(|| {
+                task.photometric_terms(&batch, &[k], &disps[k..=k], &poses, Some(&zeros(1)))
+            })
+            .unwrap();
+            assert!(p1.double_value(&[0]) > 0.0);
+            v.extend([p1.get(0), s1.get(0)]);
+        }
+        v
+    };
+    let grouped: Vec<Tensor> = ks
+        .iter()
+        .flat_map(|&k| [photo.get(k as i64), smooth.get(k as i64)])
+        .collect();
+    let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| max_diff(x, y))
+            .fold(0.0, f64::max)
+    };
+    let one = per_horizon();
+    let worst = worst_of(&grouped, &one);
+    // floor: the per-horizon reference at another thread count; the terms are means of
+    // per-pixel errors of order 0.1, rounding counted at the largest term
+    let floor = common::thread_floor(per_horizon, worst_of);
+    let scale = one
+        .iter()
+        .map(|t| t.abs().max().double_value(&[]))
+        .fold(0.0, f64::max);
+    let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
+    common::measured("batched_paths/photometric terms", worst, floor, tol);
     println!("photometric: grouped vs per horizon, max |Δ| = {worst:.3e}");
-    assert!(worst <= 1e-6, "{worst}");
+    assert!(worst <= tol, "{worst} > {tol} (floor {floor})");
 }

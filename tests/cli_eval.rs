@@ -292,6 +292,12 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
                     .unwrap_or(f64::NAN)
             };
             let (x, y) = (get(a), get(b));
+            common::measured(
+                &format!("cli_eval/eval vs score {h} {k}"),
+                (x - y).abs(),
+                f64::NAN,
+                tol,
+            );
             assert!((x - y).abs() <= tol, "{h} {k}: eval {x} vs score {y}");
         }
     }

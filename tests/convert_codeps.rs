@@ -18,8 +18,33 @@ use tch::{nn, Device, Tensor};
 mod common;
 
 const R101: [i64; 5] = [64, 256, 512, 1024, 2048];
-/// fp32 through ResNet-101 and a decoder, relative to the output's magnitude
+/// fp32 through ResNet-101 and a decoder, relative to 1 + the output's magnitude: the bound
+/// each comparison may not exceed; below it, each is held to 4 × the reference's own floor
+/// (codeps_fixture.py again at 1 thread on the other instruction set), at least 4 × 64 ulp
+/// (`check`, docs/benchmarks.md "Tolerances from measured floors").
 const TOL: f64 = 1e-4;
+
+/// The reference outputs' floor, per `codeps_io.safetensors/<name>`.
+fn floor() -> &'static std::collections::HashMap<String, f64> {
+    static FLOOR: OnceLock<std::collections::HashMap<String, f64>> = OnceLock::new();
+    FLOOR.get_or_init(|| {
+        common::fixture_floor("tools/reference/codeps_fixture.py", &[], &fixture().dir)
+    })
+}
+
+/// `got` against the reference `io[name]`, relative to 1 + its magnitude.
+fn check(name: &str, got: &Tensor, io: &std::collections::HashMap<String, Tensor>) {
+    let want = &io[name];
+    let d = rel(got, want);
+    let scale = 1.0 + want.abs().max().double_value(&[]);
+    let fl = floor()[&format!("codeps_io.safetensors/{name}")] / scale;
+    let tol = common::tol_from_floor(fl, 4.0, 64.0, 1.0).min(TOL);
+    common::measured(&format!("convert_codeps/{name}"), d, fl, tol);
+    assert!(
+        d <= tol,
+        "{name}: relative max diff {d} > {tol} (floor {fl})"
+    );
+}
 
 /// Converted files and the outputs of every converter run, made once per test process.
 struct Fixture {
@@ -242,8 +267,7 @@ fn codeps_plus_loads_strictly_and_is_codeps_at_delta_0() {
         ("net_offset", &o.offset),
     ];
     for (name, got) in pairs {
-        let d = rel(got, &io[name]);
-        assert!(d < TOL, "{name}: relative max diff {d}");
+        check(name, got, &io);
     }
     // an untrained (zero-initialised) forecasting block forecasts the present
     assert!(rel(&out[&1].semantic, &o.semantic) < 1e-6);
@@ -295,8 +319,7 @@ fn pdcast_decoders_from_codeps_through_model_init() {
         ("dec_center", &p.center),
         ("dec_offset", &p.offset),
     ] {
-        let e = rel(got, &io[name]);
-        assert!(e < TOL, "{name}: relative max diff {e}");
+        check(name, got, &io);
     }
 }
 

@@ -166,10 +166,28 @@ fn weight_gap(a: &Path, b: &Path) -> (f64, f64, String) {
     ((num / den).sqrt(), worst.0 / scale, worst.1)
 }
 
+/// The tolerance of every 1-vs-N-ranks comparison: 14× the floor of 7e-7 above (two
+/// single-process runs at 1 and 2 threads; `make test-isa` measures the capped instruction set
+/// against it, docs/benchmarks.md).
+const TOL: f64 = 1e-5;
+const FLOOR: f64 = 7e-7;
+
 fn assert_close(a: &Path, b: &Path, what: &str) {
     let (l2, elem, name) = weight_gap(a, b);
+    measured(
+        &format!("distributed/{what}: weights rel L2"),
+        l2,
+        FLOOR,
+        TOL,
+    );
+    measured(
+        &format!("distributed/{what}: weights max elem"),
+        elem,
+        FLOOR,
+        TOL,
+    );
     assert!(
-        l2 <= 1e-5 && elem <= 1e-5,
+        l2 <= TOL && elem <= TOL,
         "{what}: weights differ by {l2:e} (relative L2), {elem:e} at most (in {name})"
     );
 }
@@ -202,8 +220,15 @@ fn two_ranks_equal_one_rank_of_twice_the_batch_and_resume_exactly() {
     assert_eq!((l1.len(), l2.len()), (6, 6));
     for (k, (a, b)) in l1.iter().zip(&l2).enumerate() {
         for (x, y) in [(a.0, b.0), (a.1, b.1)] {
+            let rel = (x - y).abs() / x.abs();
+            measured(
+                "distributed/losses 1 × batch 2 vs 2 × batch 1",
+                rel,
+                FLOOR,
+                TOL,
+            );
             assert!(
-                (x - y).abs() <= 1e-5 * x.abs(),
+                rel <= TOL,
                 "step {}: loss {x} (1 × batch 2) vs {y} (2 × batch 1)",
                 k + 1
             );

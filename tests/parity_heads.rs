@@ -3,9 +3,11 @@
 //! `layers.py` and robot-learning-freiburg/CoDEPS @ 555c306 `models/*_head.py`). Each module is
 //! full size (real channel counts) on random encoder features of a 64×96 image; weights load
 //! through the strict loader, so the variable names and shapes must equal the PyTorch state dict
-//! exactly; outputs must agree within 1e-4 (fp32), in eval and, for the BN heads, train mode.
+//! exactly; outputs must agree within 4× the reference's own floor (heads.py at 1 thread on the other
+//! instruction set), in eval and, for the BN heads, train mode.
 //! `parameter_counts_at_full_size` checks the counts against hand counts of the CoDEPS modules and
 //! torchvision's published ResNet counts (docs/benchmarks.md).
+mod common;
 use anyhow::{ensure, Context, Result};
 use pdcast::model::depth_decoder::{DecoderLayout, DepthDecoder, DepthDecoderConfig};
 use pdcast::model::panoptic_decoder::{
@@ -22,7 +24,6 @@ use std::process::Command;
 use std::sync::OnceLock;
 use tch::{nn, Device, Tensor};
 
-const TOL: f64 = 1e-4;
 const R18: [i64; 5] = [64, 64, 128, 256, 512];
 const R101: [i64; 5] = [64, 256, 512, 1024, 2048];
 
@@ -51,10 +52,7 @@ fn fixtures() -> &'static PathBuf {
 }
 
 /// The io tensors of fixture `name`, and a store loaded strictly from its weights by `build`.
-fn load<T>(
-    name: &str,
-    build: impl FnOnce(nn::Path) -> T,
-) -> Result<(nn::VarStore, T, HashMap<String, Tensor>)> {
+fn load<T>(name: &str, build: impl FnOnce(nn::Path) -> T) -> Result<(nn::VarStore, T, Io)> {
     let mut vs = nn::VarStore::new(Device::Cpu);
     let module = build(vs.root());
     let file = fixtures().join(format!("{name}_weights.safetensors"));
@@ -63,17 +61,43 @@ fn load<T>(
         report.is_ok() && report.missing_allowed.is_empty(),
         "{report}"
     );
-    let io = pdcast::tensor_io::read(&fixtures().join(format!("{name}_io.safetensors")))?.tensors;
+    let t = pdcast::tensor_io::read(&fixtures().join(format!("{name}_io.safetensors")))?.tensors;
+    let io = Io {
+        name: name.to_string(),
+        t,
+    };
     Ok((vs, module, io))
 }
 
-fn feats(io: &HashMap<String, Tensor>) -> Vec<Tensor> {
+fn feats(io: &Io) -> Vec<Tensor> {
     (0..5)
         .map(|i| io[&format!("f{i}")].shallow_clone())
         .collect()
 }
 
-fn check(what: &str, got: &Tensor, want: &Tensor) -> Result<()> {
+/// One fixture's io tensors and their floor: heads.py again at 1 thread on the other instruction
+/// set (common::fixture_floor), max |Δ| per tensor.
+struct Io {
+    name: String,
+    t: HashMap<String, Tensor>,
+}
+
+impl std::ops::Index<&str> for Io {
+    type Output = Tensor;
+    fn index(&self, k: &str) -> &Tensor {
+        &self.t[k]
+    }
+}
+
+fn floor() -> &'static HashMap<String, f64> {
+    static FLOOR: OnceLock<HashMap<String, f64>> = OnceLock::new();
+    FLOOR.get_or_init(|| common::fixture_floor("tools/reference/heads.py", &[], fixtures()))
+}
+
+/// `got` against `io[key]`. Tolerance: 4 × the reference's own floor on that tensor, at least
+/// 4 × 64 ulp of its magnitude (docs/benchmarks.md, "Tolerances from measured floors").
+fn check(what: &str, got: &Tensor, io: &Io, key: &str) -> Result<()> {
+    let want = &io[key];
     ensure!(
         got.size() == want.size(),
         "{what}: shape {:?} vs {:?}",
@@ -82,14 +106,14 @@ fn check(what: &str, got: &Tensor, want: &Tensor) -> Result<()> {
     );
     let d = (got - want).abs().max().double_value(&[]);
     let scale = want.abs().max().double_value(&[]);
+    let fl = floor()[&format!("{}_io.safetensors/{key}", io.name)];
+    let tol = common::tol_from_floor(fl, 4.0, 64.0, scale);
+    common::measured(&format!("parity_heads/{what}"), d, fl, tol);
     println!(
-        "{what} {:?}: max |diff| {d:.3e} (max |ref| {scale:.3})",
+        "{what} {:?}: max |diff| {d:.3e} (max |ref| {scale:.3}, floor {fl:.3e})",
         got.size()
     );
-    ensure!(
-        d <= TOL * scale.max(1.0),
-        "{what}: max |diff| {d} > {TOL}·max(1, {scale})"
-    );
+    ensure!(d <= tol, "{what}: max |diff| {d} > {tol} (floor {fl})");
     Ok(())
 }
 
@@ -101,7 +125,7 @@ fn check_depth(name: &str, layout: DecoderLayout, enc: &[i64; 5]) -> Result<()> 
     let (_vs, dec, io) = load(name, |p| DepthDecoder::new(p, enc, &cfg))?;
     let out = tch::no_grad(|| dec.forward_t(&feats(&io), false));
     for (s, d) in out.disp.iter().enumerate() {
-        check(&format!("{name} disp{s}"), d, &io[&format!("disp{s}")])?;
+        check(&format!("{name} disp{s}"), d, &io, &format!("disp{s}"))?;
     }
     Ok(())
 }
@@ -120,7 +144,7 @@ fn codeps_depth_head() -> Result<()> {
 fn codeps_semantic_head() -> Result<()> {
     let (_vs, head, io) = load("semantic", |p| SemanticHead::new(p, &R101, 14))?;
     let logits = tch::no_grad(|| head.forward_t(&feats(&io), false));
-    check("semantic logits", &logits, &io["semantic"])
+    check("semantic logits", &logits, &io, "semantic")
 }
 
 #[test]
@@ -131,25 +155,29 @@ fn codeps_instance_head_eval_and_train() -> Result<()> {
         check(
             &format!("{mode} center"),
             &out.center,
-            &io[&format!("{mode}_center")],
+            &io,
+            &format!("{mode}_center"),
         )?;
         check(
             &format!("{mode} offset"),
             &out.offset,
-            &io[&format!("{mode}_offset")],
+            &io,
+            &format!("{mode}_offset"),
         )?;
         let tm = out.thing_mask.context("thing mask head was built")?;
         check(
             &format!("{mode} thing_mask"),
             &tm,
-            &io[&format!("{mode}_thing_mask")],
+            &io,
+            &format!("{mode}_thing_mask"),
         )?;
     }
     let k = "decoder.net.fuse_0.1.running_mean";
     check(
         "running mean after train",
         &vs.variables()[k],
-        &io[&format!("after_train.{k}")],
+        &io,
+        &format!("after_train.{k}"),
     )
 }
 
@@ -157,28 +185,32 @@ fn codeps_instance_head_eval_and_train() -> Result<()> {
 fn pose_decoder_and_transforms() -> Result<()> {
     let (_vs, dec, io) = load("pose_decoder", |p| PoseDecoder::new(p, 512, 1, 2))?;
     let out = tch::no_grad(|| dec.forward_t(&[io["last"].shallow_clone()], false));
-    check("axisangle", &out.axisangle, &io["axisangle"])?;
-    check("translation", &out.translation, &io["translation"])?;
+    check("axisangle", &out.axisangle, &io, "axisangle")?;
+    check("translation", &out.translation, &io, "translation")?;
     let (aa, t) = (&io["aa_big"], &io["t_big"]);
     check(
         "rot_from_axisangle",
         &rot_from_axisangle(aa),
-        &io["rot_big"],
+        &io,
+        "rot_big",
     )?;
     check(
         "get_translation_matrix",
         &get_translation_matrix(t),
-        &io["trans_big"],
+        &io,
+        "trans_big",
     )?;
     check(
         "T·R",
         &transformation_from_parameters(aa, t, false),
-        &io["m_big"],
+        &io,
+        "m_big",
     )?;
     check(
         "Rᵀ·T(−t)",
         &transformation_from_parameters(aa, t, true),
-        &io["m_big_inv"],
+        &io,
+        "m_big_inv",
     )
 }
 
@@ -188,8 +220,8 @@ fn posenet_predicts_monodepth2_poses() -> Result<()> {
     let (tgt, src) = (&io["target"], &io["source"]);
     let past = tch::no_grad(|| net.predict_pose(tgt, src, true, false));
     let future = tch::no_grad(|| net.predict_pose(tgt, src, false, false));
-    check("T(past source)", &past, &io["past"])?;
-    check("T(future source)", &future, &io["future"])
+    check("T(past source)", &past, &io, "past")?;
+    check("T(future source)", &future, &io, "future")
 }
 
 fn count(build: impl FnOnce(nn::Path)) -> i64 {

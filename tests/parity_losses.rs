@@ -4,6 +4,7 @@
 //! relative, every intermediate map (SSIM, reprojection, back-projection, grid, warp) within 1e-5
 //! of its scale. The auto-masking noise is drawn from torch's generator after the same seed on
 //! both sides, and also passed explicitly.
+mod common;
 use anyhow::{ensure, Result};
 use pdcast::loss::photometric::{reprojection_loss, ssim, warp, BackprojectDepth, Project3D};
 use pdcast::loss::{
@@ -18,6 +19,10 @@ use std::process::Command;
 use std::sync::OnceLock;
 use tch::{Device, Tensor};
 
+/// 1e-5 relative (84 ulp): the losses are elementwise maps and means whose only reorderings are
+/// the reductions (SSIM's 3×3 pools, the means); the comparisons do not depend on the thread
+/// count, and `make test-isa` measures them uncapped and capped (docs/benchmarks.md,
+/// "Tolerances from measured floors": the largest is far below 1e-5 on both).
 const REL: f64 = 1e-5;
 /// `torch.manual_seed` before the reference's multi-scale loss (tools/reference/losses.py).
 const NOISE_SEED: i64 = 123;
@@ -50,11 +55,16 @@ fn fixture() -> HashMap<String, Tensor> {
         .tensors
 }
 
+fn record(what: &str, rel: f64) {
+    common::measured(&format!("parity_losses/{what}"), rel, f64::NAN, REL);
+}
+
 fn scalar(what: &str, got: &Tensor, want: &Tensor) -> Result<()> {
     ensure!(got.dim() == 0, "{what}: not 0-d but {:?}", got.size());
     let (g, w) = (got.double_value(&[]), want.double_value(&[]));
     let rel = (g - w).abs() / w.abs().max(1e-12);
     println!("{what}: rust {g:.8} reference {w:.8} rel {rel:.2e}");
+    record(what, rel);
     ensure!(
         rel <= REL,
         "{what}: {g} vs {w} (relative {rel:.3e} > {REL})"
@@ -75,6 +85,7 @@ fn map(what: &str, got: &Tensor, want: &Tensor) -> Result<()> {
         "{what} {:?}: max |diff| {d:.2e} (max |ref| {scale:.3})",
         got.size()
     );
+    record(what, d / scale);
     ensure!(
         d <= REL * scale,
         "{what}: max |diff| {d:.3e} > {REL}·{scale}"

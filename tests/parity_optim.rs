@@ -75,9 +75,24 @@ fn check(kind: OptimKind, wd: f64, group: Option<(f64, f64)>) {
     }
     let want = pdcast::tensor_io::read(&out).unwrap().tensors;
     let diff = (&w.detach() - &want["w"]).abs().max().double_value(&[]);
+    // 1e-6 absolute on weights of magnitude ~1 after a few steps: ~8 ulp per step of
+    // elementwise updates, which no thread count or vector width reorders (no reductions);
+    // `make test-isa` records the capped run beside it
+    common::measured(
+        &format!("parity_optim/{kind:?} wd={wd} w"),
+        diff,
+        f64::NAN,
+        1e-6,
+    );
     assert!(diff < 1e-6, "{kind:?} wd={wd}: max |diff| {diff}");
     if let Some(b) = &b {
         let diff = (&b.detach() - &want["b"]).abs().max().double_value(&[]);
+        common::measured(
+            &format!("parity_optim/{kind:?} group b"),
+            diff,
+            f64::NAN,
+            1e-6,
+        );
         assert!(
             diff < 1e-6,
             "{kind:?} group {group:?}: max |diff| of b {diff}"

@@ -3,9 +3,11 @@
 //! initialised torchvision ResNet-18 / ResNet-101 checkpoints (BN statistics randomised) and
 //! their Monodepth2 `ResnetEncoder` features; the converter turns the `.pth` files into pdcast
 //! names; the Rust networks load them with the strict loader and must reproduce the five features
-//! within 1e-4 (fp32), in eval mode (running statistics) and train mode (batch statistics and the
+//! within 4 × the reference's own floor (resnet.py again at 1 thread on the other
+//! instruction set), in eval mode (running statistics) and train mode (batch statistics and the
 //! running-statistic update), including the 6-channel PoseNet encoder whose conv1 the converter
 //! adapts as Monodepth2 does (`cat([w, w], 1) / 2`).
+mod common;
 use anyhow::{ensure, Context, Result};
 use pdcast::model::resnet::{adapt_conv1_weight, ResNet, ResNetDepth};
 use std::collections::HashMap;
@@ -13,8 +15,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use tch::{nn, Device, Tensor};
-
-const TOL: f64 = 1e-4;
 
 fn python() -> String {
     std::env::var("PDCAST_PYTHON")
@@ -70,6 +70,13 @@ fn fixtures() -> &'static PathBuf {
     })
 }
 
+/// The reference outputs' floor (common::fixture_floor): resnet.py again at 1 thread on the
+/// other instruction set; max |Δ| per `file/tensor`.
+fn floor() -> &'static HashMap<String, f64> {
+    static FLOOR: OnceLock<HashMap<String, f64>> = OnceLock::new();
+    FLOOR.get_or_init(|| common::fixture_floor("tools/reference/resnet.py", &[], fixtures()))
+}
+
 fn read(name: &str) -> Result<HashMap<String, Tensor>> {
     Ok(pdcast::tensor_io::read(&fixtures().join(name))?.tensors)
 }
@@ -95,26 +102,33 @@ fn max_diff(a: &Tensor, b: &Tensor) -> Result<f64> {
     Ok((a - b).abs().max().double_value(&[]))
 }
 
-/// Compares the five features with `{mode}_f{i}`, printing the worst difference.
+/// Compares the five features with `{mode}_f{i}` of the reference file `file`, printing the
+/// worst difference. Tolerance: 4 × the reference's own floor on that feature, at least 4 × 64
+/// ulp of its magnitude (docs/benchmarks.md, "Tolerances from measured floors").
 fn check_features(
     net: &ResNet,
     io: &HashMap<String, Tensor>,
+    file: &str,
     mode: &str,
     what: &str,
 ) -> Result<()> {
     let train = mode == "train";
     let feats = tch::no_grad(|| net.forward_t(&io["input"], train));
     for (i, f) in feats.iter().enumerate() {
-        let r = &io[&format!("{mode}_f{i}")];
+        let key = format!("{mode}_f{i}");
+        let r = &io[&key];
         let d = max_diff(f, r)?;
         let scale = r.abs().max().double_value(&[]);
+        let fl = floor()[&format!("{file}/{key}")];
+        let tol = common::tol_from_floor(fl, 4.0, 64.0, scale);
+        common::measured(&format!("parity_resnet/{what} {key}"), d, fl, tol);
         println!(
-            "{what} {mode} f{i} {:?}: max |diff| {d:.3e} (max |ref| {scale:.3})",
+            "{what} {mode} f{i} {:?}: max |diff| {d:.3e} (max |ref| {scale:.3}, floor {fl:.3e})",
             f.size()
         );
         ensure!(
-            d <= TOL * scale.max(1.0),
-            "{what} {mode} f{i}: max |diff| {d} > {TOL}·max(1, {scale})"
+            d <= tol,
+            "{what} {mode} f{i}: max |diff| {d} > {tol} (floor {fl})"
         );
     }
     Ok(())
@@ -125,8 +139,22 @@ fn check_running_stats(vs: &nn::VarStore, io: &HashMap<String, Tensor>) -> Resul
     for name in ["bn1", "layer4.1.bn2"] {
         for stat in ["running_mean", "running_var"] {
             let k = format!("{name}.{stat}");
-            let d = max_diff(&vars[&k], &io[&format!("after_train.{k}")])?;
-            ensure!(d <= 1e-5, "{k} after one train step: max |diff| {d}");
+            let key = format!("after_train.{k}");
+            let d = max_diff(&vars[&k], &io[&key])?;
+            // the same rule as the features: 4 × the reference's floor, at least 4 × 64 ulp
+            let scale = io[&key].abs().max().double_value(&[]);
+            let fl = floor()[&format!("resnet18_io.safetensors/{key}")];
+            let tol = common::tol_from_floor(fl, 4.0, 64.0, scale);
+            common::measured(
+                &format!("parity_resnet/{k} after one train step"),
+                d,
+                fl,
+                tol,
+            );
+            ensure!(
+                d <= tol,
+                "{k} after one train step: max |diff| {d} > {tol} (floor {fl})"
+            );
         }
     }
     Ok(())
@@ -136,8 +164,8 @@ fn check_running_stats(vs: &nn::VarStore, io: &HashMap<String, Tensor>) -> Resul
 fn resnet18_matches_torchvision() -> Result<()> {
     let io = read("resnet18_io.safetensors")?;
     let (vs, net) = build(ResNetDepth::R18, 1, "resnet18.safetensors")?;
-    check_features(&net, &io, "eval", "resnet18")?;
-    check_features(&net, &io, "train", "resnet18")?;
+    check_features(&net, &io, "resnet18_io.safetensors", "eval", "resnet18")?;
+    check_features(&net, &io, "resnet18_io.safetensors", "train", "resnet18")?;
     check_running_stats(&vs, &io)
 }
 
@@ -145,7 +173,7 @@ fn resnet18_matches_torchvision() -> Result<()> {
 fn resnet101_matches_torchvision() -> Result<()> {
     let io = read("resnet101_io.safetensors")?;
     let (_vs, net) = build(ResNetDepth::R101, 1, "resnet101.safetensors")?;
-    check_features(&net, &io, "eval", "resnet101")
+    check_features(&net, &io, "resnet101_io.safetensors", "eval", "resnet101")
 }
 
 #[test]
@@ -163,8 +191,20 @@ fn posenet_encoder_matches_monodepth2_multi_image_resnet() -> Result<()> {
         max_diff(&adapt_conv1_weight(w3, 2)?, &io["conv1_weight"])? == 0.0,
         "adapt_conv1_weight differs"
     );
-    check_features(&net, &io, "eval", "posenet encoder")?;
-    check_features(&net, &io, "train", "posenet encoder")
+    check_features(
+        &net,
+        &io,
+        "posenet_io.safetensors",
+        "eval",
+        "posenet encoder",
+    )?;
+    check_features(
+        &net,
+        &io,
+        "posenet_io.safetensors",
+        "train",
+        "posenet encoder",
+    )
 }
 
 #[test]

@@ -7,10 +7,12 @@
 //! - official mode at 224×224 vs timm `forward_intermediates` (raw stage outputs)
 //! - dense mode at 192×704 and 102×150 vs a pad-then-roll reference of
 //!   Swin-Transformer-Semantic-Segmentation @ 87e6f905 (docs/swin.md)
-//! - max |Δ| ≤ 1e-4 in fp32 on every stage, for both key layouts
+//! - max |Δ| per stage ≤ 4 × the reference's own floor (the fixtures made again at 1 thread on
+//!   the other instruction set, at least 64 ulp), for both key layouts
 //! - bad weights through the CLI: `error:` naming file and keys, exit 2, no output written
 //!
 //! Python: `$PDCAST_PYTHON`, else `.venv/bin/python` in the checkout.
+mod common;
 use pdcast::model::swin::{SwinConfig, SwinMode, SwinTransformer};
 use pdcast::tensor_io;
 use pdcast::weights::{load_strict, variable_names};
@@ -19,8 +21,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 use tch::{nn, Device, Kind, Tensor};
-
-const TOL: f64 = 1e-4;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -63,6 +63,9 @@ struct Fixtures {
     timm: PathBuf,
     /// stdout of the official-layout conversion
     official_report: String,
+    /// the reference outputs' floor: max |Δ| per `file/tensor` against the same fixtures made
+    /// again at 1 thread on the other instruction set (common::fixture_floor)
+    floor: HashMap<String, f64>,
 }
 
 /// Removes fixture folders left by earlier test processes that are no longer running.
@@ -95,6 +98,7 @@ fn fixtures() -> &'static Fixtures {
             "tools/reference/swin.py failed: {}",
             show(&o)
         );
+        let floor = common::fixture_floor("tools/reference/swin.py", &["fixtures"], &dir);
         let official = dir.join("official.safetensors");
         let o = convert(&dir.join("swin_official.pth"), &official);
         assert!(o.status.success(), "convert official: {}", show(&o));
@@ -107,6 +111,7 @@ fn fixtures() -> &'static Fixtures {
             official,
             timm,
             official_report,
+            floor,
         }
     })
 }
@@ -123,33 +128,34 @@ fn model(mode: SwinMode) -> (nn::VarStore, SwinTransformer) {
     (vs, m)
 }
 
-/// Max |Δ| per stage between the outputs and `reference[prefix + "stage{i}"]`, asserted ≤ TOL.
-fn compare(
-    outs: &[Tensor],
-    reference: &HashMap<String, Tensor>,
-    prefix: &str,
-    what: &str,
-) -> Vec<f64> {
+/// Max |Δ| per stage between the outputs and stage `prefix + "stage{i}"` of the reference file
+/// `file`. Tolerance per stage: 4 × the reference's own floor on that stage (timm at 1 thread
+/// on the other instruction set), at least 4 × 64 ulp of the stage's magnitude — pdcast and timm
+/// run the same fp32 ops in another order (dense-mode padding, fused attention), a reordering
+/// like the floor run's. Measured in docs/benchmarks.md ("Tolerances from measured floors").
+fn compare(outs: &[Tensor], file: &str, prefix: &str, what: &str) -> Vec<f64> {
+    let fx = fixtures();
+    let reference = read(&fx.dir.join(file));
     assert_eq!(outs.len(), 4);
-    let diffs: Vec<f64> = outs
-        .iter()
-        .enumerate()
-        .map(|(i, o)| {
-            let r = &reference[&format!("{prefix}stage{}", i + 1)];
-            assert_eq!(o.size(), r.size(), "{what}: stage{} shape", i + 1);
-            assert_eq!(o.kind(), Kind::Float);
-            f64::try_from((o - r).abs().max()).unwrap()
-        })
-        .collect();
+    let mut diffs = vec![];
+    for (i, o) in outs.iter().enumerate() {
+        let key = format!("{prefix}stage{}", i + 1);
+        let r = &reference[&key];
+        assert_eq!(o.size(), r.size(), "{what}: {key} shape");
+        assert_eq!(o.kind(), Kind::Float);
+        let d = f64::try_from((o - r).abs().max()).unwrap();
+        let floor = fx.floor[&format!("{file}/{key}")];
+        let scale = f64::try_from(r.abs().max()).unwrap();
+        let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
+        common::measured(&format!("parity_swin/{what} {key}"), d, floor, tol);
+        assert!(
+            d <= tol,
+            "{what}: {key} max |diff| {d:e} > {tol:e} (floor {floor:e})"
+        );
+        diffs.push(d);
+    }
     let shown: Vec<String> = diffs.iter().map(|d| format!("{d:.3e}")).collect();
     println!("{what}: max |diff| per stage [{}]", shown.join(", "));
-    for (i, d) in diffs.iter().enumerate() {
-        assert!(
-            *d <= TOL,
-            "{what}: stage{} max |diff| {d:e} > {TOL:e}",
-            i + 1
-        );
-    }
     diffs
 }
 
@@ -165,12 +171,7 @@ fn official_224(weights: &Path, what: &str) {
     assert_eq!(r.loaded.len(), 169);
     assert!(r.missing_allowed.is_empty() && r.converted.is_empty());
     let outs = forward(&m, &fx.dir.join("input_224.safetensors"));
-    compare(
-        &outs,
-        &read(&fx.dir.join("ref_official_224.safetensors")),
-        "",
-        what,
-    );
+    compare(&outs, "ref_official_224.safetensors", "", what);
 }
 
 #[test]
@@ -230,8 +231,8 @@ fn dense(weights: &Path, size: &str, normed: bool, what: &str) {
     };
     assert_eq!(r.loaded.len(), if normed { 177 } else { 169 });
     let outs = forward(&m, &fx.dir.join(format!("input_{size}.safetensors")));
-    let reference = read(&fx.dir.join(format!("ref_dense_{size}.safetensors")));
-    compare(&outs, &reference, if normed { "normed_" } else { "" }, what);
+    let file = format!("ref_dense_{size}.safetensors");
+    compare(&outs, &file, if normed { "normed_" } else { "" }, what);
 }
 
 #[test]
@@ -299,7 +300,7 @@ fn cli_inspect_dense_odd_size_matches_reference() {
         .collect();
     compare(
         &outs,
-        &read(&fx.dir.join("ref_dense_102x150.safetensors")),
+        "ref_dense_102x150.safetensors",
         "",
         "CLI dense 102x150",
     );

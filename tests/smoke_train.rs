@@ -185,11 +185,12 @@ fn smoke_training_resume_and_export() {
     let v: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
     // the whole module and the streaming split (encoder per frame, forecaster on the window's
     // features), each at batch 1 and 3
+    // 1e-3 absolute: TorchScript's graph fuses and reorders the same fp32 ops (a reordering
+    // like another thread count or vector width, measured ~1e-5 here and capped, make test-isa)
     for key in ["whole_b1", "whole_b3", "split_b1", "split_b3"] {
-        assert!(
-            v["max_abs_diff"][key].as_f64().unwrap() < 1e-3,
-            "{key}: {v}"
-        );
+        let d = v["max_abs_diff"][key].as_f64().unwrap();
+        common::measured(&format!("smoke_train/export {key}"), d, f64::NAN, 1e-3);
+        assert!(d < 1e-3, "{key}: {v}");
     }
     assert_eq!(v["model"], "pdcast");
     assert!(v["tensors"].as_u64().unwrap() > 100 && !v["has_pose"].as_bool().unwrap());

@@ -67,9 +67,20 @@ fn split_forward_equals_the_whole_forward_for_every_model() {
             let window = video.narrow(0, i + 1 - k, k).unsqueeze(0); // [1, k, 3, H, W]
             let whole = model.forward_t(&window, &horizons, false);
             let d = max_diff(&ring.forecast(model, &horizons), &whole);
+            // floor: the whole forward (the reference) at another thread count; the tolerance
+            // is the larger of the measured kernel bound above and 4 × that floor
+            let floor =
+                common::thread_floor(|| model.forward_t(&window, &horizons, false), max_diff);
+            let tol = common::tol_from_floor(floor, 4.0, 64.0, 1.0).max(tol);
+            common::measured(
+                &format!("stream/split forward {config} window {i}"),
+                d,
+                floor,
+                tol,
+            );
             assert!(
                 d <= tol,
-                "{config}: window ending at {i}: stream differs by {d}"
+                "{config}: window ending at {i}: stream differs by {d} (tol {tol})"
             );
             windows.push(window);
         }
@@ -77,6 +88,7 @@ fn split_forward_equals_the_whole_forward_for_every_model() {
         let batch = Tensor::cat(&windows, 0); // [3, k, 3, H, W]
         let whole = model.forward_t(&batch, &horizons, false);
         let d = max_diff(&cache.forecast(model, &batch, &horizons), &whole);
+        common::measured(&format!("stream/cached batch {config}"), d, f64::NAN, tol);
         assert!(d <= tol, "{config}: cached batch differs by {d}");
         assert_eq!(
             (cache.misses, cache.hits),

@@ -16,11 +16,20 @@ pub fn repo(rel: &str) -> PathBuf {
 
 /// Run a tools/ script with the venv Python; panics with its stderr on failure.
 pub fn run_py(script: &str, args: &[&str]) -> String {
-    let out = Command::new(python())
-        .arg(repo(script))
-        .args(args)
-        .output()
-        .expect("running python");
+    run_py_env(script, args, &[])
+}
+
+/// `run_py` with environment changes: `(key, Some(value))` sets, `(key, None)` removes.
+pub fn run_py_env(script: &str, args: &[&str], env: &[(&str, Option<String>)]) -> String {
+    let mut cmd = Command::new(python());
+    cmd.arg(repo(script)).args(args);
+    for (k, v) in env {
+        match v {
+            Some(v) => cmd.env(k, v),
+            None => cmd.env_remove(k),
+        };
+    }
+    let out = cmd.output().expect("running python");
     assert!(
         out.status.success(),
         "{script} failed: {}",
@@ -108,4 +117,115 @@ pub fn eval_json(
     );
     let text = std::fs::read_to_string(out.join("metrics.json")).expect("metrics.json");
     serde_json::from_str(&text).expect("metrics.json is JSON")
+}
+
+/// The variables that cap the vector width of libtorch's three CPU back ends: ATen's own
+/// kernels, oneDNN (convolutions) and MKL (BLAS).
+pub const ISA_VARS: [&str; 3] = [
+    "ATEN_CPU_CAPABILITY",
+    "ONEDNN_MAX_CPU_ISA",
+    "MKL_ENABLE_INSTRUCTIONS",
+];
+
+/// The caps one level below this machine's best instruction set (AVX2 on an AVX-512 machine,
+/// SSE4 / `default` on an AVX2 one), as the values of `ISA_VARS`.
+pub fn isa_caps_one_down() -> [&'static str; 3] {
+    let flags = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    if flags.contains(" avx512f") {
+        ["avx2", "AVX2", "AVX2"]
+    } else {
+        ["default", "SSE41", "SSE4_2"]
+    }
+}
+
+/// The environment of a *floor* run: the same computation on another instruction set than this
+/// process uses — capped one level down when this process is uncapped, uncapped when it is
+/// capped (`make test-isa`). Two runs of one reference under these two environments (and two
+/// thread counts) differ only in what differs across machines; that difference is the floor a
+/// tolerance is derived from.
+pub fn floor_env() -> Vec<(&'static str, Option<String>)> {
+    let capped = ISA_VARS.iter().any(|k| std::env::var_os(k).is_some());
+    let caps = isa_caps_one_down();
+    ISA_VARS
+        .iter()
+        .zip(caps)
+        .map(|(k, v)| (*k, (!capped).then(|| v.to_string())))
+        .collect()
+}
+
+/// Report one measured comparison: `measured: NAME diff D floor F tol T` on stderr, and the
+/// same line appended to the file `PDCAST_MEASURE_LOG` names (`make test-isa` compares two
+/// such logs). `floor` is the measured floor the tolerance was derived from (NaN where the
+/// comparison has a fixed derivation written next to it).
+pub fn measured(name: &str, diff: f64, floor: f64, tol: f64) {
+    let line = format!("measured: {name} diff {diff:.3e} floor {floor:.3e} tol {tol:.3e}");
+    eprintln!("{line}");
+    if let Some(path) = std::env::var_os("PDCAST_MEASURE_LOG") {
+        use std::io::Write;
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+        {
+            let _ = writeln!(f, "{line}");
+        }
+    }
+}
+
+/// The thread-count floor of an in-process computation: `f` run at this process's thread count
+/// and at another (1, or 2 when it is 1); `diff` of the two results. (The instruction set cannot
+/// change inside a process: `make test-isa` covers it by running the whole suite capped.)
+pub fn thread_floor<T>(f: impl Fn() -> T, diff: impl Fn(&T, &T) -> f64) -> f64 {
+    let n = tch::get_num_threads();
+    let a = f();
+    tch::set_num_threads(if n == 1 { 2 } else { 1 });
+    let b = f();
+    tch::set_num_threads(n);
+    diff(&a, &b)
+}
+
+/// A tolerance from a measured floor: `k` times the floor, and never below `k` times the
+/// rounding of the compared values (`ulps` ulp of fp32 at `scale`), where the two runs behind
+/// the floor happen to round alike.
+pub fn tol_from_floor(floor: f64, k: f64, ulps: f64, scale: f64) -> f64 {
+    k * floor.max(ulps * f32::EPSILON as f64 * scale)
+}
+
+/// The floor of a Python reference's fixtures: `script ARGS --out DIR/floor` run once more, at
+/// 1 thread and on the other instruction set (`floor_env`), beside the run that wrote DIR; for
+/// every tensor of every `*.safetensors` file in DIR, the max |Δ| between the two runs, keyed
+/// `file/tensor`. Weights are seeded, so the two runs differ only in rounding.
+pub fn fixture_floor(
+    script: &str,
+    args: &[&str],
+    dir: &std::path::Path,
+) -> std::collections::HashMap<String, f64> {
+    let floor_dir = dir.join("floor");
+    std::fs::create_dir_all(&floor_dir).unwrap();
+    let mut env = floor_env();
+    env.push(("OMP_NUM_THREADS", Some("1".into())));
+    let mut a: Vec<&str> = args.to_vec();
+    let fd = floor_dir.display().to_string();
+    a.extend(["--out", fd.as_str()]);
+    run_py_env(script, &a, &env);
+    let mut out = std::collections::HashMap::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let other = floor_dir.join(&name);
+        if !name.ends_with(".safetensors") || !other.is_file() {
+            continue;
+        }
+        let x = pdcast::tensor_io::read(&e.path()).unwrap().tensors;
+        let y = pdcast::tensor_io::read(&other).unwrap().tensors;
+        for (k, t) in &x {
+            if let Some(u) = y.get(k) {
+                if t.size() == u.size() && t.kind() == u.kind() && t.is_floating_point() {
+                    let d = (t - u).abs().max().double_value(&[]);
+                    out.insert(format!("{name}/{k}"), d);
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&floor_dir);
+    out
 }

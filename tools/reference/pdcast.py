@@ -3,6 +3,7 @@
 and a CPU timing reference for the training step.
 
     python tools/reference/pdcast.py parity --dir D [--out D/python.json] [--noise grouped|per-target|zero]
+                                            [--dump FLOOR.safetensors | --floor FLOOR.safetensors]
     python tools/reference/pdcast.py bench  --dir D --threads T --steps N [--warmup 1]
     python tools/reference/pdcast.py load   --checkpoint step-XXXXXXXX.safetensors
 
@@ -44,6 +45,10 @@ Directory D (written by tests/parity_pdcast.rs):
                           offset}; loss.{total,loss_*}; grad.{name}; after.{name} (every
                           variable after the train-mode forward and one optimiser step)
 parity writes the measured differences as JSON (stdout and --out); the Rust test judges them.
+The test runs parity twice: first at another thread count and with the instruction sets capped
+(ATEN_CPU_CAPABILITY, ONEDNN_MAX_CPU_ISA, MKL_ENABLE_INSTRUCTIONS) with --dump, then normally
+with --floor pointing at that dump: every difference is reported beside its floor, the same
+peer's difference from its own capped run.
 bench prints one JSON line with per-step times (forward / pose+losses / backward / optimiser),
 after --warmup untimed steps; Swin drop-path (model.encoder.drop_path_rate > 0) is not applied
 by the reference blocks (a per-sample mask multiply, negligible in time), which the line says.
@@ -710,124 +715,191 @@ def rel_l2(a, b):
     return d / na
 
 
+def capped_env() -> dict:
+    """The instruction-set caps in force (ATen, oneDNN, MKL), for the report."""
+    keys = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS")
+    return {k: os.environ[k] for k in keys if k in os.environ}
+
+
+def peer_results(args, cfg, sd, batch):
+    """Everything parity compares, from this process: eval.{d}.{name}, loss.{name}, grad.{n}
+    (before clipping), after.{n} (state after one optimiser step), plus `before` and the
+    optimiser's lr. The same computation is run twice by the Rust test: once as the peer and
+    once under other threads and instruction sets (--dump), whose difference is the floor."""
+    before = {k: v.clone() for k, v in sd.items()}
+    task = build(cfg, sd)
+    horizons = [t["horizon"] for t in batch["targets"]]
+    mine = {}
+    task.eval()
+    with torch.no_grad():
+        out = task(task.model_frames(batch), horizons)
+    for d in horizons:
+        o = out[d]
+        items = [(f"disp{s}", x) for s, x in enumerate(o["disp"])]
+        items += [("semantic", o["semantic"]), ("center", o["center"]), ("offset", o["offset"])]
+        for name, x in items:
+            mine[f"eval.{d}.{name}"] = x.detach().clone()
+    opt = make_optimizer(task, cfg)
+    lr = lr_at(cfg, 0)
+    set_lr(opt, lr)
+    task.train()
+    opt.zero_grad(set_to_none=True)
+    torch.manual_seed(args.seed)  # as the Rust side seeds torch right before its loss
+    out = task(task.model_frames(batch), horizons)
+    terms, total = task.losses(batch, cfg, out, NOISE[args.noise])
+    total.backward()
+    for name, v in list(terms.items()) + [("total", total)]:
+        mine[f"loss.{name}"] = v.detach().clone().reshape(())
+    for n, p_ in task.named_parameters():
+        if p_.grad is not None:
+            mine[f"grad.{n}"] = p_.grad.detach().clone()
+    clip = float(cfg["train"].get("clip_grad_norm", 0.0))
+    if clip > 0:
+        torch.nn.utils.clip_grad_norm_([p_ for p_ in task.parameters() if p_.grad is not None], clip)
+    opt.step()
+    for k, v in task.state_dict().items():
+        if not k.endswith("num_batches_tracked"):
+            mine[f"after.{k}"] = v.detach().clone()
+    return task, before, mine, horizons, lr, clip
+
+
+def sub(d, prefix):
+    return {k[len(prefix):]: v for k, v in d.items() if k.startswith(prefix)}
+
+
+def max_abs(a, b):
+    return float((a.double() - b.double()).abs().max()) if a.numel() else 0.0
+
+
 def parity(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg, sd = load_checkpoint(find_checkpoint(args.dir))
     if float(cfg["model"]["encoder"].get("drop_path_rate", 0.0)) > 0:
         raise SystemExit("error: parity needs model.encoder.drop_path_rate=0 (drop-path is random)")
-    before = {k: v.clone() for k, v in sd.items()}
-    task = build(cfg, sd)
     batch = load_batch(os.path.join(args.dir, "batch.safetensors"))
+    task, before, mine, horizons, lr, clip = peer_results(args, cfg, sd, batch)
+    res = {"torch": torch.__version__, "noise": args.noise, "threads": torch.get_num_threads(),
+           "cpu_capability": torch.backends.cpu.get_cpu_capability(), "caps": capped_env()}
+    if args.dump:
+        from safetensors.torch import save_file
+
+        save_file({k: v.contiguous() for k, v in mine.items()}, args.dump)
     rust, _ = read_safetensors(os.path.join(args.dir, "rust.safetensors"))
-    horizons = [t["horizon"] for t in batch["targets"]]
-    res = {"torch": torch.__version__, "noise": args.noise}
+    # the floor: the same peer under other threads / instruction sets (absent: floors are None)
+    floor = read_safetensors(args.floor)[0] if args.floor else None
+    res["floor_from"] = args.floor
+
+    def fl(key, fn):
+        return fn(mine[key], floor[key]) if floor is not None and key in floor else None
 
     # 1. eval-mode outputs per horizon
-    task.eval()
-    with torch.no_grad():
-        out = task(task.model_frames(batch), horizons)
-    ev, ev_max = {}, 0.0
+    ev = {}
     for d in horizons:
         row = {}
-        o = out[d]
-        items = [(f"disp{s}", x) for s, x in enumerate(o["disp"])]
-        items += [("semantic", o["semantic"]), ("center", o["center"]), ("offset", o["offset"])]
-        for name, x in items:
-            r = rust[f"eval.{d}.{name}"]
+        for name in [f"disp{s}" for s in range(4)] + ["semantic", "center", "offset"]:
+            key = f"eval.{d}.{name}"
+            if key not in mine:
+                continue
+            x, r = mine[key], rust[key]
             if r.shape != x.shape:
-                raise SystemExit(f"error: eval.{d}.{name}: rust {list(r.shape)}, python {list(x.shape)}")
-            diff = float((x - r).abs().max())
-            row[name] = {"max_abs_diff": diff, "max_abs": float(r.abs().max())}
-            ev_max = max(ev_max, diff)
+                raise SystemExit(f"error: {key}: rust {list(r.shape)}, python {list(x.shape)}")
+            row[name] = {"max_abs_diff": max_abs(x, r), "max_abs": float(r.abs().max()),
+                         "floor": fl(key, max_abs)}
         ev[f"t+{d}"] = row
     res["eval"] = ev
-    res["eval_max_abs_diff"] = ev_max
 
-    # 2. train-mode losses, gradients, one optimiser step
-    opt = make_optimizer(task, cfg)
-    lr = lr_at(cfg, 0)
-    set_lr(opt, lr)
-    noise = NOISE[args.noise]
-    task.train()
-    opt.zero_grad(set_to_none=True)
-    torch.manual_seed(args.seed)  # as the Rust side seeds torch right before its loss
-    out = task(task.model_frames(batch), horizons)
-    terms, total = task.losses(batch, cfg, out, noise)
-    total.backward()
-    grads = {n: p.grad.detach().clone() for n, p in task.named_parameters() if p.grad is not None}
-    clip = float(cfg["train"].get("clip_grad_norm", 0.0))
-    if clip > 0:
-        torch.nn.utils.clip_grad_norm_([p for p in task.parameters() if p.grad is not None], clip)
-    opt.step()
-    after = {k: v.detach().clone() for k, v in task.state_dict().items()
-             if not k.endswith("num_batches_tracked")}
-
+    # 2. train-mode losses
     lo = {}
-    for name, v in list(terms.items()) + [("total", total)]:
-        key = f"loss.{name}"
-        if key not in rust:
-            lo[name] = {"python": float(v.detach()), "rust": None}
+    for key, v in sub(mine, "loss.").items():
+        name = key
+        p = float(v)
+        if f"loss.{key}" not in rust:
+            lo[name] = {"python": p, "rust": None}
             continue
-        r, p = float(rust[key]), float(v.detach())
-        lo[name] = {"python": p, "rust": r, "abs": abs(p - r), "rel": abs(p - r) / max(abs(r), 1e-12)}
+        r = float(rust[f"loss.{key}"])
+        f_ = fl(f"loss.{key}", lambda a, b: abs(float(a) - float(b)) / max(abs(float(a)), 1e-12))
+        lo[name] = {"python": p, "rust": r, "abs": abs(p - r),
+                    "rel": abs(p - r) / max(abs(r), 1e-12), "floor_rel": f_}
     res["loss"] = lo
 
-    rg = {k[len("grad."):]: v for k, v in rust.items() if k.startswith("grad.")}
+    # 3. gradients: per tensor relative L2 to the peer, and the peer's own floor beside it
+    grads = sub(mine, "grad.")
+    rg = sub(rust, "grad.")
+    fg = sub(floor, "grad.") if floor is not None else {}
     gres = {"missing_in_python": sorted(set(rg) - set(grads)),
             "missing_in_rust": sorted(set(grads) - set(rg))}
-    worst, worst_name, per = 0.0, None, {}
-    for n in sorted(set(rg) & set(grads)):
-        e = rel_l2(grads[n], rg[n])
-        per[n] = e
-        if e > worst or worst_name is None:
-            worst, worst_name = e, n
     common = sorted(set(rg) & set(grads))
-    num = sum(float(((grads[n] - rg[n]) ** 2).sum()) for n in common)
-    den = sum(float((rg[n] ** 2).sum()) for n in common)
-    gres.update({"global_rel_l2": math.sqrt(num / den) if den > 0 else float("inf"),
-                 "max_rel_l2": worst, "worst": worst_name, "tensors": len(per),
+    per, per_floor, excess = {}, {}, {}
+    for n in common:
+        per[n] = rel_l2(grads[n], rg[n])
+        if n in fg:
+            per_floor[n] = rel_l2(fg[n], grads[n])
+    worst_name = max(common, key=lambda n: per[n]) if common else None
+
+    def glob(a, b):
+        num = sum(float(((a[n] - b[n]).double() ** 2).sum()) for n in common if n in a and n in b)
+        den = sum(float((b[n].double() ** 2).sum()) for n in common if n in b)
+        return math.sqrt(num / den) if den > 0 else float("inf")
+
+    gres.update({"global_rel_l2": glob(grads, rg), "max_rel_l2": per.get(worst_name, 0.0),
+                 "worst": worst_name, "tensors": len(per),
                  "over_1e-4": sum(e > 1e-4 for e in per.values()),
-                 "top": sorted(per.items(), key=lambda kv: -kv[1])[:8]})
+                 "top": sorted(per.items(), key=lambda kv: -kv[1])[:8],
+                 "global_floor": glob(fg, grads) if fg else None,
+                 "top_floor": sorted(per_floor.items(), key=lambda kv: -kv[1])[:8],
+                 "per_tensor": {n: [per[n], per_floor.get(n)] for n in common}})
     res["grad"] = gres
 
-    # Optimiser, end to end: the update Δ = after - before of each side with its own gradient.
-    # The first Adam step is -lr·g/(|g|+eps) ≈ -lr·sign(g), blind to |g|: elements whose |g| is
-    # at the gradient's rounding noise may flip (a 2·lr difference), and for |g| ~ eps the update
-    # is linear in g. So Δ is compared where |g| ≥ grad_floor·max|g| of the tensor and ≥ 1e3·eps
-    # (there a relative error δ of g moves Δ by ≤ 1e-3·δ·lr), less the rounding of w + Δ;
-    # flips (|ΔΔ| > lr/2) are counted everywhere.
-    ra = {k[len("after."):]: v for k, v in rust.items() if k.startswith("after.")}
+    # 4. Optimiser, end to end: the update Δ = after - before of each side with its own gradient.
+    # The first Adam step is -lr·g/(|g|+eps) ≈ -lr·sign(g), blind to |g|: where the gradient's
+    # true value is within its rounding noise of 0, the two sides may step ±lr apart (a flip).
+    # The noise bound of tensor T is b_T = K·max|g_peer - g_floor| over T (the peer against its
+    # own run under other threads / instruction sets; K = --floor-factor): a flip is allowed where
+    # |g| < b_T on either side and is an error above it (there no rounding can change the sign).
+    # The update is compared where |g| ≥ b_T and ≥ 1e3·eps (there a gradient error δ < |g| moves
+    # it by ≤ eps·δ/|g|² ≤ 1e-3·lr), less the rounding of w + Δ (2 ulp of w).
+    ra = sub(rust, "after.")
+    after = sub(mine, "after.")
     params = dict(task.named_parameters())
     adam_eps = float(cfg["optim"]["eps"])
-    checked = total_el = flips = 0
-    upd_max = 0.0
-    buf_worst, buf_name = 0.0, None
-    w_max = 0.0
-    missing_after = sorted(set(after) - set(ra))
+    checked = total_el = flips = flips_above = 0
+    upd_max, buf_worst, buf_name, buf_floor, w_max = 0.0, 0.0, None, None, 0.0
+    worst_flip = None
     for n, a in after.items():
         if n not in ra:
             continue
         r = ra[n]
-        w_max = max(w_max, float((a - r).abs().max()))
+        w_max = max(w_max, max_abs(a, r))
         if n in params:
             if n not in rg:
                 continue
             g = rg[n]
+            bound = args.floor_factor * max_abs(grads[n], fg[n]) if n in fg else 0.0
             du_p, du_r = a - before[n], r - before[n]
-            big = g.abs() >= max(args.grad_floor * float(g.abs().max()), 1e3 * adam_eps)
+            small = torch.minimum(g.abs(), grads[n].abs()) < bound
+            big = ~small & (g.abs() >= 1e3 * adam_eps)
             total_el += g.numel()
             checked += int(big.sum())
             diff = (du_p - du_r).abs()
-            flips += int((diff > 0.5 * lr).sum())
-            if big.any():  # less the rounding of w + Δ (2 ulp of w: 1 ulp at |w| ≈ 1 is 4e-4·lr)
+            flip = diff > 0.5 * lr
+            flips += int(flip.sum())
+            above = flip & ~small
+            if bool(above.any()):
+                flips_above += int(above.sum())
+                gmin = float(g.abs()[above].max())
+                if worst_flip is None or gmin > worst_flip[1]:
+                    worst_flip = (n, gmin, bound)
+            if big.any():
                 ex = diff[big] - 2.4e-7 * r.abs()[big]
                 upd_max = max(upd_max, float(ex.max()) / lr)
         else:  # BatchNorm running statistics after the train-mode forward
             scale = max(float(r.abs().max()), 1e-6)
-            e = float((a - r).abs().max()) / scale
+            e = max_abs(a, r) / scale
             if e > buf_worst or buf_name is None:
                 buf_worst, buf_name = e, n
+                key = f"after.{n}"
+                buf_floor = fl(key, max_abs) / scale if fl(key, max_abs) is not None else None
     # Optimiser alone: torch.optim on the Rust gradients from the same start must give the Rust
     # weights to rounding, on every element: |Δw| ≤ 2 ulp(w) + excess, excess reported in lr.
     task.load_state_dict(before, strict=True)
@@ -844,15 +916,16 @@ def parity(args) -> int:
             r = ra[n]
             ex = (p_.detach() - r).abs() - 2.4e-7 * r.abs()
             excess = max(excess, float(ex.max()) / lr)
-    res["adam"] = {"lr": lr, "grad_floor": args.grad_floor,
+    res["adam"] = {"lr": lr, "floor_factor": args.floor_factor,
                    "masked_max_update_diff_over_lr": upd_max,
                    "checked_fraction": checked / max(total_el, 1),
                    "elements": total_el, "flipped_elements": flips,
                    "flipped_fraction": flips / max(total_el, 1),
+                   "flipped_above_floor": flips_above, "worst_flip_above_floor": worst_flip,
                    "max_abs_weight_diff": w_max,
                    "same_grad_max_excess_over_lr": excess,
-                   "missing_in_rust": missing_after}
-    res["buffers"] = {"max_rel_diff": buf_worst, "worst": buf_name}
+                   "missing_in_rust": sorted(set(after) - set(ra))}
+    res["buffers"] = {"max_rel_diff": buf_worst, "worst": buf_name, "floor": buf_floor}
     text = json.dumps(res, indent=1)
     with open(args.out or os.path.join(args.dir, "python.json"), "w") as f:
         f.write(text)
@@ -915,8 +988,13 @@ def main() -> int:
                    help="auto-masking noise: zeros, or drawn after torch.manual_seed(--seed) in "
                         "pdcast's batched layout (grouped) or one target at a time (per-target)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--grad-floor", type=float, default=1e-3,
-                   help="Adam check: elements with |g| above this fraction of the tensor's max |g|")
+    p.add_argument("--dump", default=None,
+                   help="also write this run's own results (eval, loss, grad, after) here")
+    p.add_argument("--floor", default=None,
+                   help="a --dump of the same peer under other threads / instruction sets: the "
+                        "floor of every comparison")
+    p.add_argument("--floor-factor", type=float, default=4.0,
+                   help="Adam check: a flip is allowed where |g| < this × the tensor's floor")
     b = sub.add_parser("bench", help="time N training steps on DIR's checkpoint and batch")
     b.add_argument("--dir", required=True)
     b.add_argument("--threads", type=int, default=0)
