@@ -14,7 +14,7 @@ pub use panoptic::{
 };
 pub use photometric::{
     multiscale_photometric_loss, multiscale_photometric_loss_grouped, PhotometricConfig,
-    PhotometricInputs, PhotometricLosses,
+    PhotometricInputs, PhotometricLosses, PoseSource,
 };
 pub use smoothness::edge_aware_smoothness;
 pub use supervised_depth::{supervised_depth_loss, SupervisedDepthKind};

@@ -33,6 +33,20 @@ pub struct PhotometricConfig {
     pub automask: bool,
     /// `grid_sample` align_corners; true (matches the (W−1) normalisation; CoDEPS)
     pub align_corners: bool,
+    /// where T_{target→source} comes from: PoseNet (the paper, default) or, as a diagnostic,
+    /// the dataset's exact camera poses (`cam_to_world`, synthetic and KITTI-360 trees)
+    pub poses: PoseSource,
+}
+
+/// The relative poses of the photometric loss (`loss.photometric.poses`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseSource {
+    /// PoseNet's prediction (Monodepth2, the paper)
+    #[default]
+    Posenet,
+    /// inv(C_s)·C_t from the batch's `cam_to_world`: metric, no pose network in the loop
+    Exact,
 }
 
 impl Default for PhotometricConfig {
@@ -41,6 +55,7 @@ impl Default for PhotometricConfig {
             ssim_weight: 0.85,
             automask: true,
             align_corners: true,
+            poses: PoseSource::Posenet,
         }
     }
 }

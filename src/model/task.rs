@@ -13,7 +13,7 @@ use crate::data::labels::LabelSet;
 use crate::loss::{
     bootstrapped_cross_entropy, center_loss, multiscale_photometric_loss_grouped, offset_loss,
     supervised_depth_loss, InstanceReduction, LossConfig, Losses, PhotometricImages,
-    PhotometricInputs,
+    PhotometricInputs, PoseSource,
 };
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::pose::{transformation_from_parameters, PoseInput, PoseNet};
@@ -242,6 +242,29 @@ impl ForecastTask {
             .unwrap_or(1.0)
     }
 
+    /// The exact poses T_{target→source} = inv(C_s)·C_t `[B, 4, 4]` from the batch's
+    /// `cam_to_world` (already mirrored on flipped samples by the pipeline), indexed like
+    /// [`ForecastTask::poses`]: the `loss.photometric.poses: exact` diagnostic.
+    pub fn exact_poses(batch: &Batch) -> Result<Vec<Vec<Tensor>>> {
+        let Some(c) = batch.cam_to_world.as_ref() else {
+            bail!(
+                "loss.photometric.poses: exact needs camera poses, and this dataset's samples \
+                 have none (KITTI-360 data_poses/ or a synthetic tree)"
+            );
+        };
+        Ok(batch
+            .targets
+            .iter()
+            .map(|t| {
+                let ct = c.select(1, t.frame);
+                t.sources
+                    .iter()
+                    .map(|&s| c.select(1, s).inverse().matmul(&ct))
+                    .collect()
+            })
+            .collect())
+    }
+
     /// Poses T_{target->source} `[B, 4, 4]` for every photometric (target, source) frame pair of
     /// the batch, indexed `[k][j]` = horizon index k, source j. PoseNet sees the colour-jittered
     /// frames (Monodepth2's `color_aug`); the loss compares clean ones. Every distinct
@@ -377,7 +400,10 @@ impl ForecastTask {
         // per horizon index: photometric and smoothness terms (None: no sources / not used)
         let mut photo_k: Vec<Option<(Tensor, Tensor)>> = (0..nk).map(|_| None).collect();
         if w.photo + w.smooth > 0.0 {
-            let poses = self.poses(batch, train);
+            let poses = match self.loss.photometric.poses {
+                PoseSource::Posenet => self.poses(batch, train),
+                PoseSource::Exact => Self::exact_poses(batch)?,
+            };
             // horizons with the same number of sources share one batched loss
             let mut counts: Vec<usize> = batch.targets.iter().map(|t| t.sources.len()).collect();
             counts.sort_unstable();
