@@ -206,6 +206,13 @@ impl Config {
     pub fn load(path: &Path, overrides: &[String]) -> Result<Config> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading config {}", path.display()))?;
+        let blank = |l: &str| l.trim().is_empty() || l.trim_start().starts_with('#');
+        if text.lines().all(blank) {
+            bail!(
+                "config {}: the file is empty (no keys; see configs/ for examples)",
+                path.display()
+            );
+        }
         Self::from_yaml(&text, overrides).with_context(|| format!("config {}", path.display()))
     }
 
@@ -267,12 +274,54 @@ impl Config {
         if self.data.batch_size == 0 {
             bail!("key `data.batch_size`: must be at least 1");
         }
+        if self.threads < 0 {
+            bail!(
+                "key `threads`: must be >= 0 (0 = libtorch's default), got {}",
+                self.threads
+            );
+        }
         self.optim.validate()?;
         self.schedule.validate(t.steps)?;
         self.data.validate_values()?;
         self.postprocess.validate()?;
         self.model.validate(&self.data)?;
         Ok(())
+    }
+}
+
+/// The dotted keys whose values differ between two YAML texts (a key only one side has counts);
+/// sorted. A text that does not parse differs as a whole (`<whole config>`).
+pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
+    fn walk(prefix: &str, a: Option<&Value>, b: Option<&Value>, out: &mut Vec<String>) {
+        match (a, b) {
+            (Some(Value::Mapping(x)), Some(Value::Mapping(y))) => {
+                let name = |k: &Value| match k {
+                    Value::String(s) => s.clone(),
+                    k => serde_yaml::to_string(k).unwrap_or_default().trim().to_string(),
+                };
+                let mut keys: Vec<&Value> = x.keys().chain(y.keys()).collect();
+                keys.sort_by_key(|k| name(k));
+                keys.dedup();
+                for key in keys {
+                    let path = match prefix {
+                        "" => name(key),
+                        p => format!("{p}.{}", name(key)),
+                    };
+                    walk(&path, x.get(key), y.get(key), out);
+                }
+            }
+            (x, y) if x != y => out.push(prefix.to_string()),
+            _ => {}
+        }
+    }
+    let parse = |t: &str| serde_yaml::from_str::<Value>(t).ok();
+    match (parse(a), parse(b)) {
+        (Some(x), Some(y)) => {
+            let mut out = Vec::new();
+            walk("", Some(&x), Some(&y), &mut out);
+            out
+        }
+        _ => vec!["<whole config>".into()],
     }
 }
 
@@ -327,6 +376,13 @@ pub fn apply_override(root: &mut Value, spec: &str) -> Result<()> {
     for (i, part) in parts.iter().enumerate() {
         let last = i + 1 == parts.len();
         if cur.is_null() {
+            if part.parse::<usize>().is_ok() {
+                // `model.init.3.file=x` where the config has no `model.init` list
+                bail!(
+                    "--set `{spec}`: index {part} is out of range: `{}` has no entries in the config",
+                    parts[..i].join(".")
+                );
+            }
             *cur = Value::Mapping(Default::default());
         }
         cur = match cur {
@@ -341,7 +397,7 @@ pub fn apply_override(root: &mut Value, spec: &str) -> Result<()> {
                 let len = seq.len();
                 seq.get_mut(idx).ok_or_else(|| {
                     anyhow!(
-                        "--set `{spec}`: `{}` has {len} entries",
+                        "--set `{spec}`: index {idx} is out of range: `{}` has {len} entries",
                         parts[..i].join(".")
                     )
                 })?

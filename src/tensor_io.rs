@@ -138,15 +138,25 @@ pub fn to_bytes(
         .map_err(|e| anyhow!("serialising safetensors: {e}"))
 }
 
-/// Write named tensors with metadata atomically.
+/// Write named tensors with metadata atomically; never over a training checkpoint.
 pub fn write(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    metadata: HashMap<String, String>,
+) -> Result<()> {
+    crate::util::refuse_checkpoint(path)?;
+    write_checkpoint(path, tensors, metadata)
+}
+
+/// [`write`] that may replace a training checkpoint (the trainer's own files).
+pub fn write_checkpoint(
     path: &Path,
     tensors: &[(String, Tensor)],
     metadata: HashMap<String, String>,
 ) -> Result<()> {
     let bytes =
         to_bytes(tensors, metadata).with_context(|| format!("writing {}", path.display()))?;
-    crate::util::atomic_write(path, &bytes)
+    crate::util::atomic_write_checkpoint(path, &bytes)
 }
 
 /// Named CPU tensors and metadata of a safetensors file. When the file carries a `crc32`

@@ -1,5 +1,7 @@
-//! Small shared helpers: atomic file output.
-use anyhow::{Context, Result};
+//! Small shared helpers: atomic file output and the checks every command makes on its outputs
+//! before it starts (docs/formats.md, "Errors"): no output may be one of the command's inputs
+//! or a pdcast checkpoint, and every output folder must be creatable and writable.
+use anyhow::{bail, Context, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -25,9 +27,101 @@ pub fn catch_panic<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     })
 }
 
+/// Whether `path` is a training checkpoint (a safetensors file whose metadata `format` is
+/// `pdcast-checkpoint-1`), whatever its name; false for anything unreadable.
+pub fn is_checkpoint(path: &Path) -> bool {
+    path.is_file()
+        && crate::tensor_io::read_metadata(path).is_ok_and(|m| {
+            m.get("format").map(String::as_str) == Some(crate::train::checkpoint::FORMAT)
+        })
+}
+
+/// Whether two paths name the same existing file, whatever their spelling (symlinks, `..`,
+/// hard links): same device and inode.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
+}
+
+/// Refuse to replace `path` when it is a training checkpoint: only the trainer writes those.
+pub fn refuse_checkpoint(path: &Path) -> Result<()> {
+    if is_checkpoint(path) {
+        bail!(
+            "{}: refusing to write over a training checkpoint ({}); choose another output path",
+            path.display(),
+            crate::train::checkpoint::FORMAT
+        );
+    }
+    Ok(())
+}
+
+/// The checks of a command's output file before any work: not one of `inputs` (by identity,
+/// not spelling), not a checkpoint, not a folder, and its folder creatable and writable.
+pub fn check_output_file(out: &Path, inputs: &[&Path]) -> Result<()> {
+    for i in inputs {
+        if same_file(out, i) {
+            bail!(
+                "{}: the output is the input {}; refusing to write over it",
+                out.display(),
+                i.display()
+            );
+        }
+    }
+    refuse_checkpoint(out)?;
+    if out.is_dir() {
+        bail!("{}: the output file is a folder", out.display());
+    }
+    match out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => check_output_dir(dir),
+        None => check_output_dir(Path::new(".")),
+    }
+}
+
+/// Check, before any work, that the output folder `dir` can be created and written (a command
+/// must not find out after the work). Folders it had to create for the check are removed again,
+/// so a command that fails later leaves nothing behind; the writers create them.
+pub fn check_output_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!("{}: output folder is an existing file", dir.display());
+    }
+    // the folders the check creates, outermost first
+    let created: Vec<&Path> = {
+        let mut v: Vec<&Path> = dir
+            .ancestors()
+            .filter(|a| !a.as_os_str().is_empty())
+            .take_while(|a| !a.exists())
+            .collect();
+        v.reverse();
+        v
+    };
+    let res = std::fs::create_dir_all(dir)
+        .with_context(|| format!("{}: cannot create the output folder", dir.display()))
+        .and_then(|_| {
+            let probe = temp_path(&dir.join("write-check"));
+            std::fs::File::create(&probe)
+                .and_then(|_| std::fs::remove_file(&probe))
+                .with_context(|| format!("{}: cannot write in the output folder", dir.display()))
+        });
+    for d in created.iter().rev() {
+        let _ = std::fs::remove_dir(d);
+    }
+    res
+}
+
 /// Write `bytes` to `path` atomically: temp file, fsync, rename, fsync of the directory.
-/// A crash leaves either the old file or the new one, never a half-written one.
+/// A crash leaves either the old file or the new one, never a half-written one. A training
+/// checkpoint is never replaced ([`refuse_checkpoint`]; the trainer uses
+/// [`atomic_write_checkpoint`]).
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    refuse_checkpoint(path)?;
+    atomic_write_checkpoint(path, bytes)
+}
+
+/// [`atomic_write`] that may replace a checkpoint: the trainer's own writes.
+pub fn atomic_write_checkpoint(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating directory {}", dir.display()))?;

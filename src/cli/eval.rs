@@ -123,6 +123,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .map(|p| p.join("eval"))
             .unwrap_or_else(|| PathBuf::from("eval"))
     });
+    // before any evaluation: a folder that cannot be written is found now, not at the end
+    crate::util::check_output_dir(&out).context("--out")?;
     let several = args.checkpoint.len() > 1;
     let mut rows: Vec<Row> = Vec::new();
     for (k, ckpt) in args.checkpoint.iter().enumerate() {

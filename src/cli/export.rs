@@ -51,6 +51,19 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     if !args.checkpoint.is_file() {
         bail!("--checkpoint {}: no such file", args.checkpoint.display());
     }
+    if args.batch < 1 {
+        bail!("--batch: must be at least 1, got {}", args.batch);
+    }
+    // every file this export writes, checked before the model is even loaded
+    let (enc_path, fc_path) = split_paths(&args.out);
+    let outputs = match args.format {
+        ExportFormat::Safetensors => vec![args.out.clone()],
+        ExportFormat::Torchscript => vec![args.out.clone(), enc_path.clone(), fc_path.clone()],
+    };
+    for o in &outputs {
+        crate::util::check_output_file(o, &[&args.checkpoint])
+            .with_context(|| format!("--out {}", args.out.display()))?;
+    }
     let (cfg, mut task) = load_checkpoint_task(&args.checkpoint, &[])?;
     match args.format {
         ExportFormat::Safetensors => {
@@ -88,9 +101,6 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 FrameInput::Past => task.model.past_frames(),
                 FrameInput::Targets => cfg.data.horizons.len() as i64,
             };
-            if args.batch < 1 {
-                bail!("--batch: must be at least 1, got {}", args.batch);
-            }
             let opts = (Kind::Float, task.vs.device());
             let example = Tensor::rand([args.batch, t, 3, h as i64, w as i64], opts);
             let horizons = cfg.data.horizons.clone();
@@ -120,17 +130,24 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 let out = model.forward_encoded(&maps, &horizons, false);
                 vec![pack_outputs(&out, &horizons, min_d, max_d)]
             })?;
-            let (enc_path, fc_path) = split_paths(&args.out);
             for (m, path) in [
                 (&whole, &args.out),
                 (&encoder, &enc_path),
                 (&forecaster, &fc_path),
             ] {
+                crate::util::refuse_checkpoint(path)?;
                 let tmp = crate::util::temp_path(path);
-                m.save(&tmp)
-                    .map_err(|e| anyhow!("saving TorchScript {}: {e}", path.display()))?;
-                std::fs::rename(&tmp, path)
-                    .with_context(|| format!("writing {}", path.display()))?;
+                let res = m
+                    .save(&tmp)
+                    .map_err(|e| anyhow!("saving TorchScript {}: {e}", path.display()))
+                    .and_then(|_| {
+                        std::fs::rename(&tmp, path)
+                            .with_context(|| format!("writing {}", path.display()))
+                    });
+                if res.is_err() {
+                    let _ = std::fs::remove_file(&tmp);
+                }
+                res?;
             }
             let d: i64 = shapes.iter().map(|s| s[0] * s[1] * s[2]).sum();
             println!(

@@ -124,6 +124,8 @@ fn run_swin(args: &SwinInspectArgs) -> Result<()> {
         ModeArg::Official => SwinMode::Official,
     };
     let cfg = SwinConfig::tiny().with_mode(mode);
+    crate::util::check_output_file(&args.output, &[&args.input, &args.weights])
+        .context("--output")?;
     let image = read_image(args)?;
     let (n, _, h, w) = image.size4()?;
     cfg.check_input_size(h, w)

@@ -67,6 +67,7 @@ pub(crate) fn load_forecaster(
     if !checkpoint.is_file() {
         bail!("{}: no such checkpoint file", checkpoint.display());
     }
+    crate::util::check_output_dir(&a.out).context("--out")?;
     let (cfg, task) = load_checkpoint_task(checkpoint, &[])?;
     if task.model.input() == FrameInput::Targets {
         bail!(

@@ -78,6 +78,12 @@ pub fn run(args: &ScoreArgs) -> Result<()> {
         metrics: MetricsConfig::new(labels, depth),
         threads: args.threads,
     };
+    if let Some(out) = &args.out {
+        // checked before the scoring, with the report beside it
+        for o in [out.clone(), out.with_file_name("report.md")] {
+            crate::util::check_output_file(&o, &[]).context("--out")?;
+        }
+    }
     let t0 = Instant::now();
     let report = score_dirs(&args.gt, &args.pred, &opts)?;
     let secs = t0.elapsed().as_secs_f64();

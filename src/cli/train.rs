@@ -3,7 +3,7 @@ use crate::config::Config;
 use crate::config::DistBackend;
 use crate::train::dist::{has_nccl, DistEnv, ProcessGroup};
 use crate::train::trainer::{Resume, TrainOptions};
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
@@ -48,6 +48,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             bail!("--resume {}: no such checkpoint file", p.display());
         }
     }
+    // before the model and the data: a run directory that cannot be written fails now
+    crate::util::check_output_dir(&run_dir).context("--run-dir")?;
+    // SIGINT / SIGTERM end the run after the current step, with a checkpoint
+    crate::train::interrupt::install();
     let opts = TrainOptions {
         run_dir,
         resume,

@@ -74,6 +74,53 @@ pub fn mat_from_3x3(v: &[f64]) -> Mat4 {
     m
 }
 
+/// Intrinsics [fx, fy, cx, cy] a pinhole model can use: finite, focal lengths > 0, and the
+/// principal point inside the image when its size (H, W) is known. Errors say which value.
+pub fn check_intrinsics(k: [f64; 4], size: Option<(usize, usize)>) -> Result<()> {
+    let [fx, fy, cx, cy] = k;
+    if k.iter().any(|v| !v.is_finite()) {
+        bail!("intrinsics [fx, fy, cx, cy] = {k:?} are not all finite");
+    }
+    if !(fx > 0.0 && fy > 0.0) {
+        bail!("focal lengths must be > 0 (fx = {fx}, fy = {fy})");
+    }
+    if let Some((h, w)) = size {
+        if !(cx >= 0.0 && cx <= w as f64 && cy >= 0.0 && cy <= h as f64) {
+            bail!("principal point ({cx}, {cy}) lies outside the {w}x{h} image");
+        }
+    }
+    Ok(())
+}
+
+/// Tolerance of [`check_rotation`] on RᵀR − I and det R − 1 (calibration files carry about 7
+/// significant digits).
+pub const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// The upper-left 3×3 block of `m` is a rotation: finite, orthonormal and det +1 within
+/// [`ROTATION_TOLERANCE`].
+pub fn check_rotation(m: &Mat4) -> Result<()> {
+    if m.iter().flatten().any(|v| !v.is_finite()) {
+        bail!("matrix has non-finite entries");
+    }
+    let mut worst: f64 = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| m[k][i] * m[k][j]).sum();
+            worst = worst.max((dot - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    if worst > ROTATION_TOLERANCE || (det - 1.0).abs() > ROTATION_TOLERANCE {
+        bail!(
+            "rotation is not orthonormal (largest |RᵀR − I| entry {worst:.2e}, det {det:.6}; \
+             tolerance {ROTATION_TOLERANCE:e})"
+        );
+    }
+    Ok(())
+}
+
 /// `KEY: v1 v2 ...` lines. Values stay text until a key is asked for.
 pub struct KeyValues {
     file: String,
@@ -146,17 +193,20 @@ pub struct Kitti360Calib {
 impl Kitti360Calib {
     /// Parse `perspective.txt`, `calib_cam_to_velo.txt` and (if present) `calib_cam_to_pose.txt`.
     pub fn load(dir: &Path) -> Result<Self> {
-        let persp = KeyValues::load(&dir.join("perspective.txt"))?;
+        let persp_file = dir.join("perspective.txt");
+        let persp = KeyValues::load(&persp_file)?;
         let p_rect = mat_from_3x4(&persp.floats("P_rect_00", 12)?);
         let r_rect = mat_from_3x3(&persp.floats("R_rect_00", 9)?);
         let size = if persp.has("S_rect_00") {
-            Some(wh_to_hw(
-                &persp.floats("S_rect_00", 2)?,
-                &dir.join("perspective.txt"),
-            )?)
+            Some(wh_to_hw(&persp.floats("S_rect_00", 2)?, &persp_file)?)
         } else {
             None
         };
+        let bad = |key: &str, e: anyhow::Error| {
+            anyhow!("calibration {}: key {key}: {e}", persp_file.display())
+        };
+        check_intrinsics(intrinsics_of(&p_rect), size).map_err(|e| bad("P_rect_00", e))?;
+        check_rotation(&r_rect).map_err(|e| bad("R_rect_00", e))?;
         let velo_file = dir.join("calib_cam_to_velo.txt");
         let cam_to_velo = mat_from_3x4(
             &parse_floats(&read_text(&velo_file)?, 12)
@@ -168,11 +218,15 @@ impl Kitti360Calib {
                 velo_file.display()
             );
         }
+        check_rotation(&cam_to_velo)
+            .map_err(|e| anyhow!("calibration {}: {e}", velo_file.display()))?;
         let pose_file = dir.join("calib_cam_to_pose.txt");
         let cam_to_pose = if pose_file.exists() {
-            Some(mat_from_3x4(
-                &KeyValues::load(&pose_file)?.floats("image_00", 12)?,
-            ))
+            let m = mat_from_3x4(&KeyValues::load(&pose_file)?.floats("image_00", 12)?);
+            check_rotation(&m).map_err(|e| {
+                anyhow!("calibration {}: key image_00: {e}", pose_file.display())
+            })?;
+            Some(m)
         } else {
             None
         };
@@ -194,13 +248,13 @@ impl Kitti360Calib {
 
     /// Native intrinsics [fx, fy, cx, cy] of the rectified camera 00.
     pub fn intrinsics(&self) -> [f64; 4] {
-        [
-            self.p_rect[0][0],
-            self.p_rect[1][1],
-            self.p_rect[0][2],
-            self.p_rect[1][2],
-        ]
+        intrinsics_of(&self.p_rect)
     }
+}
+
+/// [fx, fy, cx, cy] of a projection matrix.
+fn intrinsics_of(p: &Mat4) -> [f64; 4] {
+    [p[0][0], p[1][1], p[0][2], p[1][2]]
 }
 
 fn wh_to_hw(v: &[f64], file: &Path) -> Result<(usize, usize)> {
@@ -238,6 +292,16 @@ impl KittiRawCalib {
         for i in 0..3 {
             velo_to_cam[i][3] = t[i];
         }
+        let bad = |file: &str, key: &str, e: anyhow::Error| {
+            anyhow!(
+                "calibration {}: key {key}: {e}",
+                date_dir.join(file).display()
+            )
+        };
+        check_intrinsics(intrinsics_of(&p_rect), Some(size))
+            .map_err(|e| bad("calib_cam_to_cam.txt", &format!("P_rect_0{cam}"), e))?;
+        check_rotation(&r_rect_00).map_err(|e| bad("calib_cam_to_cam.txt", "R_rect_00", e))?;
+        check_rotation(&velo_to_cam).map_err(|e| bad("calib_velo_to_cam.txt", "R", e))?;
         Ok(Self {
             p_rect,
             r_rect_00,
@@ -252,12 +316,7 @@ impl KittiRawCalib {
     }
 
     pub fn intrinsics(&self) -> [f64; 4] {
-        [
-            self.p_rect[0][0],
-            self.p_rect[1][1],
-            self.p_rect[0][2],
-            self.p_rect[1][2],
-        ]
+        intrinsics_of(&self.p_rect)
     }
 }
 
@@ -282,7 +341,17 @@ pub fn parse_poses(file: &Path, text: &str) -> Result<BTreeMap<i64, Mat4>> {
         let want = if count == 16 { 16 } else { 12 };
         let v = parse_floats(rest, want)
             .map_err(|e| anyhow!("poses {} line {}: {e}", file.display(), n + 1))?;
-        out.insert(frame, mat_from_3x4(&v[..12]));
+        let m = mat_from_3x4(&v[..12]);
+        check_rotation(&m).map_err(|e| {
+            anyhow!("poses {} line {} (frame {frame}): {e}", file.display(), n + 1)
+        })?;
+        if out.insert(frame, m).is_some() {
+            bail!(
+                "poses {} line {}: frame {frame} is listed twice",
+                file.display(),
+                n + 1
+            );
+        }
     }
     Ok(out)
 }

@@ -1,9 +1,12 @@
 //! `pdcast check-data`: every problem of the configured dataset trees, each naming its file.
 //!
-//! Checked: calibration files (present, every key parses, counts right, transform invertible),
+//! Checked: calibration files (present, every key parses, counts right, transform invertible,
+//! intrinsics finite with focal lengths > 0 and the principal point inside the image, rotations
+//! orthonormal),
 //! split lists (present, every line parses), split entries without files, gaps in the frame
 //! numbering of image folders (missing frames), every PNG fully decoded (unreadable, truncated,
-//! wrong bit depth or channels, wrong size), LiDAR scans (missing for a labelled frame, truncated,
+//! wrong bit depth or channels, wrong size), raw label ids outside the label tables (file, id,
+//! pixel count), LiDAR scans (missing for a labelled frame, truncated,
 //! empty), KITTI-360 poses (if present), and finally whether the split yields any sample at all.
 //! Decoding runs on `data.workers` threads.
 use std::collections::{BTreeMap, BTreeSet};
@@ -14,7 +17,10 @@ use super::calib::{parse_poses, Kitti360Calib, KittiRawCalib};
 use super::cityscapes as cs;
 use super::cityscapes_dvps::{self as dvps, scan_split};
 use super::config::{DataConfig, DatasetConfig, DatasetKind};
-use super::io::{check_png, frame_path, list_frames, read_text, read_velodyne, PngKind};
+use super::io::{
+    check_png, frame_path, list_frames, read_gray8, read_text, read_velodyne, PngKind,
+};
+use super::labels::{describe_unknown, unknown_raw_ids};
 use super::kitti360 as k360;
 use super::kitti_raw as kraw;
 use super::pipeline::{open_reader, Role};
@@ -44,6 +50,8 @@ pub struct CheckReport {
 
 enum Job {
     Png(PathBuf, PngKind, Option<(usize, usize)>),
+    /// an 8-bit raw label-id map: decoded, sized, and every id looked up in the label tables
+    Labels(PathBuf, Option<(usize, usize)>),
     Scan(PathBuf),
 }
 
@@ -85,6 +93,12 @@ impl Checker {
     fn png(&mut self, file: PathBuf, kind: PngKind, size: Option<(usize, usize)>) {
         if self.queued.insert(file.clone()) {
             self.jobs.push(Job::Png(file, kind, size));
+        }
+    }
+
+    fn labels(&mut self, file: PathBuf, size: Option<(usize, usize)>) {
+        if self.queued.insert(file.clone()) {
+            self.jobs.push(Job::Labels(file, size));
         }
     }
 
@@ -215,6 +229,27 @@ fn run_jobs(c: &mut Checker, workers: usize) -> usize {
                         },
                         Err(e) => Some((p.clone(), strip(p, format!("{e:#}")))),
                     },
+                    Job::Labels(p, size) => match read_gray8(p) {
+                        Ok(l) => match size {
+                            Some((eh, ew)) if (*eh, *ew) != (l.height, l.width) => Some((
+                                p.clone(),
+                                format!("image is {}x{}, expected {ew}x{eh}", l.width, l.height),
+                            )),
+                            _ => {
+                                let ids = unknown_raw_ids(&l.data);
+                                (!ids.is_empty()).then(|| {
+                                    (
+                                        p.clone(),
+                                        format!(
+                                            "{} not in the label table (readers treat them as ignore)",
+                                            describe_unknown(&ids)
+                                        ),
+                                    )
+                                })
+                            }
+                        },
+                        Err(e) => Some((p.clone(), strip(p, format!("{e:#}")))),
+                    },
                     Job::Scan(p) => match read_velodyne(p) {
                         Ok(pts) if pts.is_empty() => {
                             Some((p.clone(), "empty LiDAR scan".to_string()))
@@ -288,7 +323,7 @@ fn kitti360(c: &mut Checker, root: &Path, split: &str, d: &DatasetConfig) {
         }
         if let (Some(sem), Some(inst)) = (&e.semantic, e.instance()) {
             if c.exists(&root.join(sem), "semantic label of a split entry") {
-                c.png(root.join(sem), PngKind::Gray8, size);
+                c.labels(root.join(sem), size);
             }
             if c.exists(&root.join(&inst), "instance label of a split entry") {
                 c.png(root.join(&inst), PngKind::Gray16, size);
@@ -470,14 +505,13 @@ fn cityscapes(c: &mut Checker, root: &Path, split: &str) {
             }
             c.png(p, PngKind::Rgb8, size);
         }
-        for (what, kind) in [
-            ("labelIds", PngKind::Gray8),
-            ("instanceIds", PngKind::Gray16),
-        ] {
-            let p = cs::gt_path(root, split, city, seq, e.frame, what);
-            if c.exists(&p, "label of an annotated frame") {
-                c.png(p, kind, size);
-            }
+        let p = cs::gt_path(root, split, city, seq, e.frame, "labelIds");
+        if c.exists(&p, "label of an annotated frame") {
+            c.labels(p, size);
+        }
+        let p = cs::gt_path(root, split, city, seq, e.frame, "instanceIds");
+        if c.exists(&p, "label of an annotated frame") {
+            c.png(p, PngKind::Gray16, size);
         }
         let cam = cs::camera_path(root, split, city, seq, e.frame);
         if c.exists(&cam, "camera file of an annotated frame") {

@@ -59,9 +59,9 @@ pub fn read_camera(path: &Path) -> Result<Camera> {
         num("intrinsic", "u0")?,
         num("intrinsic", "v0")?,
     ];
-    if k[0] <= 0.0 || k[1] <= 0.0 {
-        bail!("{}: intrinsic fx, fy must be > 0", path.display());
-    }
+    // given at Cityscapes' full resolution, whatever the tree's image size
+    super::calib::check_intrinsics(k, Some(CITYSCAPES_SIZE))
+        .map_err(|e| anyhow!("{}: intrinsic fx, fy, u0, v0: {e}", path.display()))?;
     Ok(Camera {
         intrinsics: k,
         baseline: num("extrinsic", "baseline")?,
@@ -213,12 +213,22 @@ impl Cityscapes {
             stats.candidates += 1;
             let anchor = entry.frame - shift * stride;
             let have = on_disk.get(&(entry.city.clone(), entry.seq.clone()));
-            let all = opts
+            let absent = opts
                 .plan
                 .offsets
                 .iter()
-                .all(|o| have.is_some_and(|s| s.contains(&(anchor + o * stride))));
-            if !all {
+                .map(|o| anchor + o * stride)
+                .find(|f| !have.is_some_and(|s| s.contains(f)));
+            if let Some(f) = absent {
+                // a frame outside the 30-frame snippet is the config's reach, not a defect
+                let first = entry.frame - ANNOTATED_INDEX;
+                if (first..first + SNIPPET_FRAMES).contains(&f) {
+                    eprintln!(
+                    "warning: {}: missing frame of the snippet of {}; sample skipped",
+                    image_path(root, split, &entry.city, &entry.seq, f).display(),
+                    stem(&entry.city, &entry.seq, entry.frame)
+                    );
+                }
                 stats.missing_frames += 1;
                 continue;
             }
@@ -276,6 +286,7 @@ impl Cityscapes {
         let (ids, inst) = (read_gray8(&lp)?, read_gray16(&ip)?);
         self.check_size(&lp, ids.height, ids.width)?;
         self.check_size(&ip, inst.height, inst.width)?;
+        crate::data::labels::warn_unknown_raw_ids(&lp, &ids.data);
         let lut = self.opts.labels.raw_id_table();
         let semantic: Vec<u8> = ids.data.iter().map(|&v| lut[v as usize]).collect();
         let instance = semantic

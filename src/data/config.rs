@@ -343,6 +343,27 @@ impl DataConfig {
         if self.batch_size == 0 {
             bail!("data.batch_size: must be at least 1");
         }
+        for (key, v) in [
+            ("workers", self.workers),
+            ("prefetch", self.prefetch),
+            ("size_multiple", self.size_multiple),
+        ] {
+            if v == 0 {
+                bail!("data.{key}: must be at least 1 (got 0)");
+            }
+        }
+        if !(self.small_instance_area >= 0.0 && self.small_instance_area.is_finite()) {
+            bail!(
+                "data.small_instance_area: must be a finite number >= 0 (got {})",
+                self.small_instance_area
+            );
+        }
+        if !(self.small_instance_weight >= 0.0 && self.small_instance_weight.is_finite()) {
+            bail!(
+                "data.small_instance_weight: must be a finite number >= 0 (got {})",
+                self.small_instance_weight
+            );
+        }
         for (i, d) in self.datasets().iter().enumerate() {
             let key = if i == 0 {
                 "data".to_string()
@@ -363,6 +384,18 @@ impl DataConfig {
                     d.horizons
                 );
             }
+            if let Some(h) = repeated(&d.horizons) {
+                bail!(
+                    "{key}.horizons: horizon {h} is listed twice (got {:?}); each horizon once",
+                    d.horizons
+                );
+            }
+            if let Some(o) = repeated(&d.photometric_offsets) {
+                bail!(
+                    "{key}.photometric_offsets: offset {o} is listed twice (got {:?})",
+                    d.photometric_offsets
+                );
+            }
             if d.photometric_offsets.contains(&0) {
                 bail!("{key}.photometric_offsets: 0 is the target frame itself; list only sources");
             }
@@ -378,15 +411,22 @@ impl DataConfig {
             if !d.camera_dir.is_empty() && d.kind != DatasetKind::CityscapesDvps {
                 bail!("{key}.camera_dir: only kind cityscapes-dvps reads a separate camera folder");
             }
-            if d.intrinsics.iter().any(|v| !v.is_finite())
-                || d.intrinsics[0] <= 0.0
-                || d.intrinsics[1] <= 0.0
-            {
-                bail!("{key}.intrinsics: need finite [fx, fy, cx, cy] with fx, fy > 0");
+            // given at Cityscapes' full resolution (1024×2048), scaled to the tree's images
+            if let Err(e) = super::calib::check_intrinsics(
+                d.intrinsics,
+                Some(super::cityscapes_dvps::CITYSCAPES_SIZE),
+            ) {
+                bail!("{key}.intrinsics: need finite [fx, fy, cx, cy] with fx, fy > 0: {e}");
             }
         }
         Ok(())
     }
+}
+
+/// The first value that occurs twice in `v` (any order).
+fn repeated(v: &[i64]) -> Option<i64> {
+    let mut seen = std::collections::BTreeSet::new();
+    v.iter().copied().find(|x| !seen.insert(*x))
 }
 
 #[cfg(test)]

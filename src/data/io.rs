@@ -150,6 +150,24 @@ pub fn list_frames(dir: &Path, ext: &str) -> Result<BTreeSet<i64>> {
 }
 
 /// `{frame:010}.{ext}` inside `dir`.
+/// A reader's warning for the frames missing inside the numbering range of an image folder
+/// (what `pdcast check-data` reports as problems): the samples that need them are skipped, and
+/// the warning names the first missing file and the count.
+pub fn warn_gaps(dir: &Path, frames: &BTreeSet<i64>, ext: &str) {
+    let (Some(&lo), Some(&hi)) = (frames.first(), frames.last()) else {
+        return;
+    };
+    let missing: Vec<i64> = (lo..=hi).filter(|f| !frames.contains(f)).collect();
+    if let Some(&first) = missing.first() {
+        eprintln!(
+            "warning: {}: missing frame {first} ({} missing between {lo} and {hi}); the samples \
+             that need them are skipped (pdcast check-data lists every problem)",
+            frame_path(dir, first, ext).display(),
+            missing.len()
+        );
+    }
+}
+
 pub fn frame_path(dir: &Path, frame: i64, ext: &str) -> PathBuf {
     dir.join(format!("{frame:010}.{ext}"))
 }

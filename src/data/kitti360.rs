@@ -170,6 +170,12 @@ impl Kitti360 {
                 (h as usize, w as usize)
             }
         };
+        super::calib::check_intrinsics(calib.intrinsics(), Some(native)).map_err(|e| {
+            anyhow!(
+                "calibration {}: key P_rect_00: {e}",
+                root.join("calibration/perspective.txt").display()
+            )
+        })?;
         let proj = Projector {
             velo_to_image: calib.velo_to_image(),
             native,
@@ -190,6 +196,7 @@ impl Kitti360 {
         let (mut seqs, mut samples) = (Vec::new(), Vec::new());
         for (name, labels) in by_seq {
             let images = list_frames(&image_dir(root, &name), "png")?;
+            super::io::warn_gaps(&image_dir(root, &name), &images, "png");
             let lidar = list_frames(&velodyne_dir(root, &name), "bin")?;
             let labelled: BTreeSet<i64> = labels.keys().copied().collect();
             let h0 = opts.plan.horizons.iter().copied().min().unwrap_or(0);
@@ -245,6 +252,7 @@ impl Kitti360 {
         self.check_size(sem, s.height, s.width)?;
         let i = read_gray16(inst)?;
         self.check_size(inst, i.height, i.width)?;
+        crate::data::labels::warn_unknown_raw_ids(sem, &s.data);
         let lut = self.opts.labels.raw_id_table();
         let semantic: Vec<u8> = s.data.iter().map(|&v| lut[v as usize]).collect();
         let instance: Vec<u32> = semantic

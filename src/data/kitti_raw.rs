@@ -164,6 +164,7 @@ impl KittiRaw {
             let dk = (e.drive.clone(), e.cam);
             if !drive_ix.contains_key(&dk) {
                 let (images, ext) = list_images(&image_dir(root, &e.drive, e.cam))?;
+                super::io::warn_gaps(&image_dir(root, &e.drive, e.cam), &images, ext);
                 let lidar = list_frames(&velodyne_dir(root, &e.drive), "bin")?;
                 drive_ix.insert(dk.clone(), (drives.len(), images, lidar));
                 drives.push(Drive {

@@ -192,6 +192,62 @@ impl LabelSet {
     }
 }
 
+/// Whether `raw` is an id of the raw label tables: Cityscapes' 0..=33, KITTI-360's 34..=44, and
+/// 255 (how -1, the license plate, is stored in 8 bits). Ids the label set merges into ignore
+/// are known; anything else is a corrupt or foreign label map.
+pub fn is_known_raw_id(raw: u8) -> bool {
+    raw <= 44 || raw == 255
+}
+
+/// The raw ids outside the label tables ([`is_known_raw_id`]) in a label map, each with its
+/// pixel count, ascending id.
+pub fn unknown_raw_ids(data: &[u8]) -> Vec<(u8, usize)> {
+    let mut hist = [0usize; 256];
+    for &v in data {
+        hist[v as usize] += 1;
+    }
+    (0..=255u8)
+        .filter(|&id| hist[id as usize] > 0 && !is_known_raw_id(id))
+        .map(|id| (id, hist[id as usize]))
+        .collect()
+}
+
+/// `raw id 200 on 35 pixels, raw id 201 on 2 pixels` (the first five).
+pub fn describe_unknown(ids: &[(u8, usize)]) -> String {
+    let mut parts: Vec<String> = ids
+        .iter()
+        .take(5)
+        .map(|(id, n)| format!("raw id {id} on {n} pixels"))
+        .collect();
+    if ids.len() > 5 {
+        parts.push(format!("{} more ids", ids.len() - 5));
+    }
+    parts.join(", ")
+}
+
+/// A reader's warning, once per file and process, when a semantic PNG holds raw ids outside
+/// the label tables (they are read as ignore); `pdcast check-data` reports them as problems.
+pub fn warn_unknown_raw_ids(path: &std::path::Path, data: &[u8]) {
+    use std::sync::{Mutex, OnceLock};
+    static WARNED: OnceLock<Mutex<std::collections::BTreeSet<std::path::PathBuf>>> =
+        OnceLock::new();
+    let ids = unknown_raw_ids(data);
+    if ids.is_empty() {
+        return;
+    }
+    let mut seen = WARNED
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if seen.insert(path.to_path_buf()) {
+        eprintln!(
+            "warning: {}: {} not in the label table, read as ignore (run pdcast check-data)",
+            path.display(),
+            describe_unknown(&ids)
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

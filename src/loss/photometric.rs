@@ -397,6 +397,13 @@ pub fn multiscale_photometric_loss_grouped(
             .forward(&depth, inp.inv_k)
             .repeat([s_count, 1, 1]);
         let grid = project.forward(&cam, &k_rep, &poses);
+        // a non-finite grid (bad intrinsics or poses, a diverged depth or pose) would crash
+        // libtorch's grid_sampler backward; stop with an error instead
+        ensure!(
+            bool::try_from(grid.isfinite().all()).unwrap_or(false),
+            "photometric loss: the warp grid at scale {s} is not finite (check the \
+             intrinsics and poses of the data, or the run diverged)"
+        );
         let warped = warp(&sources, &grid, cfg.align_corners);
         let reproj = per_slot(reprojection_against(&warped, &target_rep, cfg.ssim_weight));
         let id = identity.as_ref().map(|id| match noise {

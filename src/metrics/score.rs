@@ -24,8 +24,20 @@ pub struct ScoreOptions {
     pub threads: usize,
 }
 
-/// Horizon folders `t+Δ` of `dir`, ascending Δ.
+/// Horizon folders `t+Δ` of `dir`, ascending Δ; at least one.
 pub fn horizon_dirs(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
+    let out = list_horizon_dirs(dir)?;
+    ensure!(
+        !out.is_empty(),
+        "{}: no horizon folder `t+Δ` (docs/formats.md layout GT/t+Δ/<stem>_panoptic.png)",
+        dir.display()
+    );
+    Ok(out)
+}
+
+/// Horizon folders `t+Δ` of `dir`, ascending Δ, maybe none; two folders of one Δ (`t+3`,
+/// `t+03`) are an error.
+pub fn list_horizon_dirs(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
     let rd =
         std::fs::read_dir(dir).with_context(|| format!("{}: cannot list folder", dir.display()))?;
     let mut out = Vec::new();
@@ -48,11 +60,6 @@ pub fn horizon_dirs(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
             w[0].0
         );
     }
-    ensure!(
-        !out.is_empty(),
-        "{}: no horizon folder `t+Δ` (docs/formats.md layout GT/t+Δ/<stem>_panoptic.png)",
-        dir.display()
-    );
     Ok(out)
 }
 
@@ -230,9 +237,18 @@ fn score_all(
     threads: usize,
 ) -> Result<ForecastReport> {
     let mut metrics = ForecastMetrics::new(opts.metrics.clone());
-    for (h, gdir) in horizon_dirs(gt)? {
-        // the prediction folder of the same name (`t+03` stays `t+03`)
-        let pdir = pred.join(gdir.file_name().unwrap_or_default());
+    // both sides listed first: two folders of one horizon are an error on either side
+    let gt_dirs = horizon_dirs(gt)?;
+    let pred_dirs: std::collections::BTreeMap<i64, PathBuf> = match pred.is_dir() {
+        true => list_horizon_dirs(pred)?.into_iter().collect(),
+        false => Default::default(),
+    };
+    for (h, gdir) in gt_dirs {
+        // the prediction folder of the same horizon (`t+3` scores against GT `t+03`)
+        let pdir = pred_dirs
+            .get(&h)
+            .cloned()
+            .unwrap_or_else(|| pred.join(gdir.file_name().unwrap_or_default()));
         ensure!(
             pdir.is_dir(),
             "{}: missing prediction folder for GT {}",

@@ -93,7 +93,7 @@ pub fn save(
         ("state".to_string(), serde_json::to_string(state)?),
         ("config".to_string(), config_yaml.to_string()),
     ]);
-    tensor_io::write(path, &tensors, meta)
+    tensor_io::write_checkpoint(path, &tensors, meta)
         .with_context(|| format!("saving checkpoint {}", path.display()))
 }
 

@@ -3,6 +3,7 @@ pub mod checkpoint;
 pub mod ddp;
 pub mod dist;
 mod forecast;
+pub mod interrupt;
 pub mod log;
 pub mod optim;
 pub mod schedule;

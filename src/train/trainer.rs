@@ -13,6 +13,7 @@ use crate::device;
 use crate::train::checkpoint::{self, TrainState};
 use crate::train::ddp::{check_same_gradients, Ddp};
 use crate::train::dist::ProcessGroup;
+use crate::train::interrupt;
 use crate::train::log::{MetricsFile, Picture, Progress, TensorBoard};
 use crate::train::optim::{freeze_prefixes, Optimizer};
 use anyhow::{bail, Context, Result};
@@ -253,7 +254,10 @@ fn initial_state(
         }
         Resume::Auto => match checkpoint::latest_valid(run_dir)? {
             Some(ck) => ck,
-            None => return Ok(fresh),
+            None => {
+                eprintln!("no checkpoint in {}: starting fresh", run_dir.display());
+                return Ok(fresh);
+            }
         },
         Resume::Path(p) => checkpoint::load(p)?,
     };
@@ -269,9 +273,12 @@ fn initial_state(
         );
     }
     if ck.config_yaml != config_yaml {
+        let keys = crate::config::differing_keys(&ck.config_yaml, config_yaml);
         eprintln!(
-            "warning: the config differs from the one saved in {}",
-            ck.path.display()
+            "warning: the config differs from the one saved in {} in {} key(s): {}",
+            ck.path.display(),
+            keys.len(),
+            keys.join(", ")
         );
     }
     eprintln!(
@@ -323,6 +330,13 @@ where
         .with_context(|| format!("creating run directory {}", run_dir.display()))?;
     let config_yaml = cfg.to_yaml();
     if lead {
+        let (files, bytes) = interrupt::remove_stale_temps(run_dir)?;
+        if files > 0 {
+            eprintln!(
+                "removed {files} stale temporary file(s) of killed runs from {} ({bytes} bytes freed)",
+                run_dir.display()
+            );
+        }
         crate::util::atomic_write(&run_dir.join("config.yaml"), config_yaml.as_bytes())?;
     }
 
@@ -379,6 +393,36 @@ where
     // The PDC-Q of a validation run at this step; taken by the checkpoint of the same step only.
     let mut last_val: Option<f64> = None;
     while state.step < end {
+        if let Some(signal) = stop_signal(ddp.as_ref())? {
+            // the last completed step: on disk already when a checkpoint was written at it
+            let existing = checkpoint::step_file(run_dir, state.step);
+            let checkpoint = if existing.is_file() || !lead {
+                Some(existing)
+            } else if state.step == 0 {
+                None
+            } else {
+                let metric = ranking_metric(&t.best_metric, &mut since_ckpt, last_val.take());
+                Some(save_checkpoint(
+                    cfg,
+                    &opt,
+                    vs,
+                    &state,
+                    run_dir,
+                    &config_yaml,
+                    metric,
+                )?)
+            };
+            progress.finish();
+            if let Some(tb) = &mut tb {
+                tb.flush();
+            }
+            return Err(interrupt::Interrupted {
+                signal,
+                step: state.step,
+                checkpoint,
+            }
+            .into());
+        }
         let t0 = Instant::now();
         let step = state.step;
         // each rank draws its own dropout / drop-path noise (rank 0 as a single process does)
@@ -391,7 +435,8 @@ where
         opt.zero_grad()?;
         let want_pics = lead && t.image_every > 0 && (step + 1).is_multiple_of(t.image_every);
         let mut acc = match &ddp {
-            None => forward_backward(cfg, task, &mut stream, want_pics, None)?,
+            None => forward_backward(cfg, task, &mut stream, want_pics, None)
+                .with_context(|| format!("training step {}", step + 1))?,
             Some(d) => {
                 let fail = |e| d.pg.explain_failure(step, e);
                 if t.distributed.broadcast_buffers {
@@ -528,6 +573,19 @@ where
         last_checkpoint: last_ckpt,
         final_loss,
     })
+}
+
+/// The signal that stops the run before the next step: this process's, or with several ranks
+/// any rank's (all ranks stop at the same step, so no collective waits for a rank that left).
+fn stop_signal(ddp: Option<&Ddp>) -> Result<Option<i32>> {
+    let own = interrupt::pending();
+    match ddp {
+        None => Ok(own),
+        Some(d) => {
+            let any = d.mean_scalars(&[own.is_some() as u8 as f64])?[0] > 0.0;
+            Ok(any.then(|| own.unwrap_or(libc::SIGTERM)))
+        }
+    }
 }
 
 /// The ranks' step combined: losses and terms averaged over the ranks; a non-finite loss on
