@@ -218,6 +218,18 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Loaded> {
             .with_context(|| format!("tensor {name}"))?;
         tensors.insert(name.clone(), t);
     }
+    // pdcast writes both checksums: a file with one of them, or a pdcast file with neither, had
+    // a checksum key damaged (and would otherwise go unverified)
+    let pdcast_file = metadata
+        .get("format")
+        .is_some_and(|f| f.starts_with("pdcast-"));
+    match (metadata.contains_key("crc32"), metadata.contains_key("crc32_meta")) {
+        (true, true) => {}
+        (false, false) if !pdcast_file => {}
+        _ => bail!(
+            "checksum entries `crc32` / `crc32_meta` incomplete in the metadata: the file is corrupt"
+        ),
+    }
     if let Some(want) = metadata.get("crc32") {
         let crc = content_crc(
             views

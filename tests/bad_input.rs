@@ -447,7 +447,7 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
     assert!(o.status.success(), "{}", stderr(&o));
 
     let run = d.join("interrupted");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_pdcast"))
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_pdcast"))
         .args(args(&run))
         .stderr(std::process::Stdio::piped())
         .stdout(std::process::Stdio::null())
