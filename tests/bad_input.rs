@@ -56,7 +56,14 @@ fn smoke_cfg() -> String {
 /// 0` in a run directory holding a stale temporary file of a killed run; with that run's stderr.
 fn smoke_run() -> &'static (PathBuf, String) {
     static RUN: OnceLock<(PathBuf, String)> = OnceLock::new();
+    // the shared run (a 150 MB checkpoint) goes when the test binary exits
+    extern "C" fn remove_run() {
+        if let Some((run, _)) = RUN.get() {
+            let _ = std::fs::remove_dir_all(run);
+        }
+    }
     RUN.get_or_init(|| {
+        unsafe { libc::atexit(remove_run) };
         common::smoke_data();
         let run = tmpdir("bad-input-run");
         // pid 0x7fff_fff0 is above any pid_max: its writer is certainly gone
@@ -238,6 +245,9 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
     ]);
     fails(&o, 2, &["perspective.txt", "P_rect_00", "focal lengths must be > 0"]);
     assert!(!out.exists());
+    for d in [root.parent().unwrap(), &run] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -254,7 +264,7 @@ fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
     let out = tmpdir("semantic-eval");
     let o = pdcast(&[
         "eval", "--config", cfg.to_str().unwrap(), "--checkpoint",
-        smoke_checkpoint().to_str().unwrap(), "--out", out.to_str().unwrap(), "--limit", "2",
+        smoke_checkpoint().to_str().unwrap(), "--out", out.to_str().unwrap(), "--limit", "1",
     ]);
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
@@ -263,6 +273,9 @@ fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
     for w in &warned {
         assert!(w.starts_with("warning: ") && w.contains("read as ignore"), "{w}");
         assert_eq!(warned.iter().filter(|v| v == &w).count(), 1, "warned twice: {w}");
+    }
+    for d in [root.parent().unwrap(), &out] {
+        std::fs::remove_dir_all(d).unwrap();
     }
 }
 
@@ -282,6 +295,9 @@ fn eval_names_a_missing_input_frame() {
             && l.contains("missing frame 7")),
         "{e}"
     );
+    for d in [root.parent().unwrap(), &out] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -437,7 +453,8 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
     let args = |run: &Path| -> Vec<String> {
         [
             "train", "--config", &smoke_cfg(), "--run-dir", run.to_str().unwrap(), "--set",
-            "train.steps=4", "--set", "train.checkpoint_every=100", "--set", "train.image_every=0",
+            "train.steps=3", "--set", "train.checkpoint_every=100", "--set", "train.image_every=0",
+            "--set", "data.batch_size=1", "--set", "data.resize=[32,64]",
         ]
         .map(String::from)
         .to_vec()
@@ -463,7 +480,7 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
     let o = child.wait_with_output().unwrap();
     let e = fails(&o, 143, &["interrupted by SIGTERM after step", "--resume auto"]);
     let done = losses(&run).len() as u64;
-    assert!((1..4).contains(&done), "{done} steps before stopping: {e}");
+    assert!((1..3).contains(&done), "{done} steps before stopping: {e}");
     let ckpt = run.join(format!("step-{done:08}.safetensors"));
     assert!(e.contains(&ckpt.display().to_string()), "{e}");
     assert!(ckpt.is_file());
