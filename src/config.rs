@@ -297,7 +297,10 @@ pub fn differing_keys(a: &str, b: &str) -> Vec<String> {
             (Some(Value::Mapping(x)), Some(Value::Mapping(y))) => {
                 let name = |k: &Value| match k {
                     Value::String(s) => s.clone(),
-                    k => serde_yaml::to_string(k).unwrap_or_default().trim().to_string(),
+                    k => serde_yaml::to_string(k)
+                        .unwrap_or_default()
+                        .trim()
+                        .to_string(),
                 };
                 let mut keys: Vec<&Value> = x.keys().chain(y.keys()).collect();
                 keys.sort_by_key(|k| name(k));
@@ -463,6 +466,37 @@ mod tests {
             Config::from_yaml("model:\n  init: []\n", &["model.init.0.file=b".into()]).is_err()
         );
         assert!(Config::from_yaml("", &["model.init.x=b".into()]).is_err());
+    }
+
+    #[test]
+    fn differing_keys_are_listed_by_path() {
+        let a = "optim:\n  lr: 0.1\n  kind: adam\ntrain:\n  steps: 3\n";
+        let b = "optim:\n  lr: 0.2\n  kind: adam\ntrain:\n  steps: 3\n  extra: 1\nseed: 4\n";
+        assert_eq!(
+            differing_keys(a, b),
+            vec!["optim.lr", "seed", "train.extra"]
+        );
+        assert!(differing_keys(a, a).is_empty());
+        assert_eq!(differing_keys(a, ": ["), vec!["<whole config>"]);
+    }
+
+    #[test]
+    fn set_index_out_of_range_and_negative_threads_are_named() {
+        let err = |yaml: &str, set: &str| {
+            format!("{:#}", Config::from_yaml(yaml, &[set.into()]).unwrap_err())
+        };
+        let e = err("", "model.init.3.file=x");
+        assert!(
+            e.contains("index 3 is out of range") && e.contains("model.init"),
+            "{e}"
+        );
+        let e = err("model:\n  init:\n    - file: a\n", "model.init.1.file=x");
+        assert!(
+            e.contains("index 1 is out of range: `model.init` has 1 entries"),
+            "{e}"
+        );
+        let e = err("", "threads=-1");
+        assert!(e.contains("key `threads`"), "{e}");
     }
 
     #[test]

@@ -171,4 +171,41 @@ mod tests {
         assert!(q.join("inside").is_dir() && !temp_path(&q).exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn outputs_are_checked_against_inputs_checkpoints_and_unwritable_folders() {
+        let dir = std::env::temp_dir().join(format!("pdcast-util-out-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let input = dir.join("in.bin");
+        atomic_write(&input, b"input").unwrap();
+        // the same file by another spelling
+        let spelled = dir.join("sub").join("..").join("in.bin");
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let e = format!("{:#}", check_output_file(&spelled, &[&input]).unwrap_err());
+        assert!(e.contains("the output is the input"), "{e}");
+        assert!(check_output_file(&dir.join("new.bin"), &[&input]).is_ok());
+        // a checkpoint is refused by name-independent content, by atomic_write too
+        let ck = dir.join("weights.bin");
+        let meta = std::collections::HashMap::from([(
+            "format".to_string(),
+            crate::train::checkpoint::FORMAT.to_string(),
+        )]);
+        let t = tch::Tensor::zeros([1], tch::kind::FLOAT_CPU);
+        crate::tensor_io::write_checkpoint(&ck, &[("model.x".into(), t)], meta).unwrap();
+        assert!(is_checkpoint(&ck) && !is_checkpoint(&input));
+        let e = format!("{:#}", atomic_write(&ck, b"x").unwrap_err());
+        assert!(
+            e.contains("refusing to write over a training checkpoint"),
+            "{e}"
+        );
+        assert!(is_checkpoint(&ck));
+        // a folder under a file cannot be created; the check leaves no folder behind
+        let under = input.join("a").join("b");
+        let e = format!("{:#}", check_output_dir(&under).unwrap_err());
+        assert!(e.contains("cannot create the output folder"), "{e}");
+        let fresh = dir.join("x").join("y");
+        check_output_dir(&fresh).unwrap();
+        assert!(!dir.join("x").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

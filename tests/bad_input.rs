@@ -22,7 +22,12 @@ fn stdout(o: &Output) -> String {
 /// Asserts exit `code` and one `error:` line holding every needle; returns stderr.
 fn fails(o: &Output, code: i32, needles: &[&str]) -> String {
     let e = stderr(o);
-    assert_eq!(o.status.code(), Some(code), "stdout {}\nstderr {e}", stdout(o));
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "stdout {}\nstderr {e}",
+        stdout(o)
+    );
     assert!(
         e.lines()
             .any(|l| l.starts_with("error: ") && needles.iter().all(|n| l.contains(n))),
@@ -42,7 +47,10 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, (u64, u64, i64)> {
             if m.is_dir() {
                 todo.push(e.path());
             }
-            out.insert(e.path(), (m.ino(), m.len(), m.mtime_nsec() + m.mtime() * 1_000_000_000));
+            out.insert(
+                e.path(),
+                (m.ino(), m.len(), m.mtime_nsec() + m.mtime() * 1_000_000_000),
+            );
         }
     }
     out
@@ -102,7 +110,10 @@ fn smoke_checkpoint() -> PathBuf {
 fn stale_temporaries_are_removed_and_a_fresh_start_is_announced() {
     let (run, err) = smoke_run();
     assert!(
-        err.contains(&format!("no checkpoint in {}: starting fresh", run.display())),
+        err.contains(&format!(
+            "no checkpoint in {}: starting fresh",
+            run.display()
+        )),
         "{err}"
     );
     assert!(
@@ -178,7 +189,10 @@ fn fixture_tree(name: &str) -> (PathBuf, PathBuf) {
     data_fixtures::kitti360(&root);
     let cfg = d.join("cfg.yaml");
     let smoke = std::fs::read_to_string(repo("configs/smoke.yaml")).unwrap();
-    let text = smoke.replace("root: data/synthetic/kitti360", &format!("root: {}", root.display()));
+    let text = smoke.replace(
+        "root: data/synthetic/kitti360",
+        &format!("root: {}", root.display()),
+    );
     assert_ne!(text, smoke);
     std::fs::write(&cfg, text).unwrap();
     (root, cfg)
@@ -214,10 +228,16 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
         (p_rect(FX, -3.0, CX), "focal lengths must be > 0"),
         (p_rect(FX, FX, 500.0), "principal point"),
         (
-            good.replace("R_rect_00: 1 0 0 0 1 0 0 0 1", "R_rect_00: 2 0 0 0 1 0 0 0 1"),
+            good.replace(
+                "R_rect_00: 1 0 0 0 1 0 0 0 1",
+                "R_rect_00: 2 0 0 0 1 0 0 0 1",
+            ),
             "not orthonormal",
         ),
-        (good.replace("P_rect_00: 40", "P_rect_00: nan"), "not a number"),
+        (
+            good.replace("P_rect_00: 40", "P_rect_00: nan"),
+            "not a number",
+        ),
     ] {
         std::fs::write(&persp, &text).unwrap();
         has_problem(&cfg, "calibration", &what);
@@ -225,25 +245,55 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
     std::fs::write(&persp, &good).unwrap();
     let poses = root.join(format!("data_poses/{SEQ}/poses.txt"));
     let good_poses = std::fs::read_to_string(&poses).unwrap();
-    std::fs::write(&poses, good_poses.replacen(" 1 0 0 0 0 1 0 0 0 0 1 ", " 1 0 0 0 0 1 0 0 0 0 3 ", 1))
-        .unwrap();
-    has_problem(&cfg, "poses.txt", "line 1 (frame 0): rotation is not orthonormal");
+    std::fs::write(
+        &poses,
+        good_poses.replacen(" 1 0 0 0 0 1 0 0 0 0 1 ", " 1 0 0 0 0 1 0 0 0 0 3 ", 1),
+    )
+    .unwrap();
+    has_problem(
+        &cfg,
+        "poses.txt",
+        "line 1 (frame 0): rotation is not orthonormal",
+    );
     std::fs::write(&poses, &good_poses).unwrap();
 
     // fx = 0 (the census case): check-data, train and eval all stop with the key, no signal
     std::fs::write(&persp, p_rect(0.0, FX, CX)).unwrap();
     has_problem(&cfg, "perspective.txt", "P_rect_00");
     let run = tmpdir("calib-run");
-    let o = pdcast(&["train", "--config", cfg.to_str().unwrap(), "--run-dir", run.to_str().unwrap()]);
-    fails(&o, 2, &["perspective.txt", "P_rect_00", "focal lengths must be > 0"]);
-    assert_eq!(snapshot(&run).len(), 0, "train wrote into its run directory");
+    let o = pdcast(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    fails(
+        &o,
+        2,
+        &["perspective.txt", "P_rect_00", "focal lengths must be > 0"],
+    );
+    assert_eq!(
+        snapshot(&run).len(),
+        0,
+        "train wrote into its run directory"
+    );
     let out = run.join("eval");
     let ckpt = smoke_checkpoint();
     let o = pdcast(&[
-        "eval", "--config", cfg.to_str().unwrap(), "--checkpoint", ckpt.to_str().unwrap(),
-        "--out", out.to_str().unwrap(),
+        "eval",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
     ]);
-    fails(&o, 2, &["perspective.txt", "P_rect_00", "focal lengths must be > 0"]);
+    fails(
+        &o,
+        2,
+        &["perspective.txt", "P_rect_00", "focal lengths must be > 0"],
+    );
     assert!(!out.exists());
     for d in [root.parent().unwrap(), &run] {
         std::fs::remove_dir_all(d).unwrap();
@@ -252,27 +302,52 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
 
 #[test]
 fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
-    use data_fixtures::{k360_semantic, kitti360_semantic_path, save_gray8, FRAMES, W, H};
+    use data_fixtures::{k360_semantic, kitti360_semantic_path, save_gray8, FRAMES, H, W};
     let (root, cfg) = fixture_tree("semantic");
     // raw id 200 in a 3×2 corner of every label map (ids 0..=44 and 255 are in the tables)
     for f in 0..FRAMES {
         save_gray8(&kitti360_semantic_path(&root, f), W, H, |x, y| {
-            if x < 3 && y < 2 { 200 } else { k360_semantic(f, x, y) }
+            if x < 3 && y < 2 {
+                200
+            } else {
+                k360_semantic(f, x, y)
+            }
         });
     }
-    has_problem(&cfg, "semantic/0000000003.png", "raw id 200 on 6 pixels not in the label table");
+    has_problem(
+        &cfg,
+        "semantic/0000000003.png",
+        "raw id 200 on 6 pixels not in the label table",
+    );
     let out = tmpdir("semantic-eval");
     let o = pdcast(&[
-        "eval", "--config", cfg.to_str().unwrap(), "--checkpoint",
-        smoke_checkpoint().to_str().unwrap(), "--out", out.to_str().unwrap(), "--limit", "1",
+        "eval",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--checkpoint",
+        smoke_checkpoint().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--limit",
+        "1",
     ]);
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
-    let warned: Vec<&str> = e.lines().filter(|l| l.contains("raw id 200 on 6 pixels")).collect();
+    let warned: Vec<&str> = e
+        .lines()
+        .filter(|l| l.contains("raw id 200 on 6 pixels"))
+        .collect();
     assert!(!warned.is_empty(), "{e}");
     for w in &warned {
-        assert!(w.starts_with("warning: ") && w.contains("read as ignore"), "{w}");
-        assert_eq!(warned.iter().filter(|v| v == &w).count(), 1, "warned twice: {w}");
+        assert!(
+            w.starts_with("warning: ") && w.contains("read as ignore"),
+            "{w}"
+        );
+        assert_eq!(
+            warned.iter().filter(|v| v == &w).count(),
+            1,
+            "warned twice: {w}"
+        );
     }
     for d in [root.parent().unwrap(), &out] {
         std::fs::remove_dir_all(d).unwrap();
@@ -285,14 +360,22 @@ fn eval_names_a_missing_input_frame() {
     std::fs::remove_file(data_fixtures::kitti360_image_path(&root, 7)).unwrap();
     let out = tmpdir("missing-frame-eval");
     let o = pdcast(&[
-        "eval", "--config", cfg.to_str().unwrap(), "--checkpoint",
-        smoke_checkpoint().to_str().unwrap(), "--out", out.to_str().unwrap(), "--limit", "1",
+        "eval",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--checkpoint",
+        smoke_checkpoint().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--limit",
+        "1",
     ]);
     let e = stderr(&o);
     assert!(
-        e.lines().any(|l| (l.starts_with("warning: ") || l.starts_with("error: "))
-            && l.contains("data_rect/0000000007.png")
-            && l.contains("missing frame 7")),
+        e.lines()
+            .any(|l| (l.starts_with("warning: ") || l.starts_with("error: "))
+                && l.contains("data_rect/0000000007.png")
+                && l.contains("missing frame 7")),
         "{e}"
     );
     for d in [root.parent().unwrap(), &out] {
@@ -306,36 +389,68 @@ fn config_values_and_keys_are_checked() {
     let run = d.join("run");
     let cfg = smoke_cfg();
     let train = |sets: &[&str]| {
-        let mut a = vec!["train", "--config", &cfg, "--run-dir", run.to_str().unwrap()];
+        let mut a = vec![
+            "train",
+            "--config",
+            &cfg,
+            "--run-dir",
+            run.to_str().unwrap(),
+        ];
         for s in sets {
             a.extend(["--set", s]);
         }
         pdcast(&a)
     };
     for (set, needles) in [
-        ("data.horizons=[0,1,1,5]", &["data.horizons", "horizon 1 is listed twice"][..]),
-        ("data.photometric_offsets=[-1,1,-1]", &["offset -1 is listed twice"]),
+        (
+            "data.horizons=[0,1,1,5]",
+            &["data.horizons", "horizon 1 is listed twice"][..],
+        ),
+        (
+            "data.photometric_offsets=[-1,1,-1]",
+            &["offset -1 is listed twice"],
+        ),
         ("threads=-1", &["key `threads`", "must be >= 0"]),
         ("data.workers=0", &["data.workers", "at least 1"]),
         ("data.prefetch=0", &["data.prefetch", "at least 1"]),
-        ("data.size_multiple=0", &["data.size_multiple", "at least 1"]),
+        (
+            "data.size_multiple=0",
+            &["data.size_multiple", "at least 1"],
+        ),
         ("train.steps=-1", &["train.steps"]),
-        ("data.intrinsics=[100,100,5000,10]", &["data.intrinsics", "principal point"]),
-        ("model.init.3.file=x", &["index 3 is out of range", "model.init"]),
+        (
+            "data.intrinsics=[100,100,5000,10]",
+            &["data.intrinsics", "principal point"],
+        ),
+        (
+            "model.init.3.file=x",
+            &["index 3 is out of range", "model.init"],
+        ),
     ] {
         fails(&train(&[set]), 2, needles);
     }
-    fails(&train(&["model.init=[]", "model.init.0.file=x"]), 2, &["index 0 is out of range: `model.init` has 0 entries"]);
+    fails(
+        &train(&["model.init=[]", "model.init.0.file=x"]),
+        2,
+        &["index 0 is out of range: `model.init` has 0 entries"],
+    );
     assert!(!run.exists(), "a refused config created the run directory");
     // unsorted horizons stay allowed
     let c = pdcast::config::Config::from_yaml("data:\n  horizons: [5, 0, 3]\n", &[]).unwrap();
     assert_eq!(c.data.horizons, vec![5, 0, 3]);
     // an empty file (or one of comments only) is named as such
-    for (name, text) in [("empty.yaml", ""), ("comments.yaml", "# nothing\n\n  # here\n")] {
+    for (name, text) in [
+        ("empty.yaml", ""),
+        ("comments.yaml", "# nothing\n\n  # here\n"),
+    ] {
         let p = d.join(name);
         std::fs::write(&p, text).unwrap();
         for cmd in ["train", "check-data"] {
-            fails(&pdcast(&[cmd, "--config", p.to_str().unwrap()]), 2, &[name, "the file is empty"]);
+            fails(
+                &pdcast(&[cmd, "--config", p.to_str().unwrap()]),
+                2,
+                &[name, "the file is empty"],
+            );
         }
     }
     std::fs::remove_dir_all(d).unwrap();
@@ -353,14 +468,24 @@ fn png16(path: &Path, data: &[u16]) {
 fn score_refuses_two_folders_for_one_horizon_on_either_side() {
     let d = tmpdir("score-dup");
     for side in ["gt", "pred"] {
-        png16(&d.join(side).join("t+1/a_panoptic.png"), &[0, 0, 11001, 11001]);
+        png16(
+            &d.join(side).join("t+1/a_panoptic.png"),
+            &[0, 0, 11001, 11001],
+        );
         png16(&d.join(side).join("t+1/a_depth.png"), &[256; 4]);
     }
     let out = d.join("m.json");
     let score = || {
         pdcast(&[
-            "score", "--gt", d.join("gt").to_str().unwrap(), "--pred",
-            d.join("pred").to_str().unwrap(), "--labels", "codeps14", "--out", out.to_str().unwrap(),
+            "score",
+            "--gt",
+            d.join("gt").to_str().unwrap(),
+            "--pred",
+            d.join("pred").to_str().unwrap(),
+            "--labels",
+            "codeps14",
+            "--out",
+            out.to_str().unwrap(),
         ])
     };
     assert!(score().status.success());
@@ -369,7 +494,11 @@ fn score_refuses_two_folders_for_one_horizon_on_either_side() {
     for side in ["pred", "gt"] {
         let extra = d.join(side).join("t+01");
         std::fs::create_dir_all(&extra).unwrap();
-        fails(&score(), 2, &["t+01", "two folders for the same horizon t+1"]);
+        fails(
+            &score(),
+            2,
+            &["t+01", "two folders for the same horizon t+1"],
+        );
         assert!(!out.exists());
         std::fs::remove_dir(&extra).unwrap();
     }
@@ -399,13 +528,40 @@ fn outputs_that_cannot_be_written_fail_before_the_work() {
     let u = under.to_str().unwrap();
     let json = under.join("m.json");
     let st = under.join("m.safetensors");
-    let mut predict = vec!["predict", "--config", &cfg, "--checkpoint", c, "--out", u, "--frames"];
+    let mut predict = vec![
+        "predict",
+        "--config",
+        &cfg,
+        "--checkpoint",
+        c,
+        "--out",
+        u,
+        "--frames",
+    ];
     predict.extend(frames.iter().map(String::as_str));
     let cases: Vec<Vec<&str>> = vec![
         vec!["eval", "--config", &cfg, "--checkpoint", c, "--out", u],
         predict,
-        vec!["score", "--gt", u, "--pred", u, "--labels", "codeps14", "--out", json.to_str().unwrap()],
-        vec!["export", "--checkpoint", c, "--format", "safetensors", "--out", st.to_str().unwrap()],
+        vec![
+            "score",
+            "--gt",
+            u,
+            "--pred",
+            u,
+            "--labels",
+            "codeps14",
+            "--out",
+            json.to_str().unwrap(),
+        ],
+        vec![
+            "export",
+            "--checkpoint",
+            c,
+            "--format",
+            "safetensors",
+            "--out",
+            st.to_str().unwrap(),
+        ],
         vec!["train", "--config", &cfg, "--run-dir", u],
     ];
     for args in cases {
@@ -413,7 +569,11 @@ fn outputs_that_cannot_be_written_fail_before_the_work() {
         let o = pdcast(&args);
         fails(&o, 2, &["blocker/sub", "cannot create the output folder"]);
         // refused up front, not after a forward pass over the data
-        assert!(t0.elapsed().as_secs_f64() < 20.0, "{args:?} took {:?}", t0.elapsed());
+        assert!(
+            t0.elapsed().as_secs_f64() < 20.0,
+            "{args:?} took {:?}",
+            t0.elapsed()
+        );
     }
     assert_eq!(std::fs::read(&blocker).unwrap(), b"a file, not a folder");
     assert_eq!(snapshot(&d).len(), 1);
@@ -424,15 +584,23 @@ fn outputs_that_cannot_be_written_fail_before_the_work() {
 fn resuming_with_another_config_lists_the_differing_keys() {
     let run = smoke_run().0.clone();
     let o = pdcast(&[
-        "train", "--config", &smoke_cfg(), "--run-dir", run.to_str().unwrap(), "--resume", "auto",
-        "--stop-at-step", "0", "--set", "optim.lr=0.001", "--set", "train.log_every=3",
+        "train",
+        "--config",
+        &smoke_cfg(),
+        "--run-dir",
+        run.to_str().unwrap(),
+        "--resume",
+        "auto",
+        "--stop-at-step",
+        "0",
+        "--set",
+        "optim.lr=0.001",
+        "--set",
+        "train.log_every=3",
     ]);
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
-    assert!(
-        e.contains("in 2 key(s): optim.lr, train.log_every"),
-        "{e}"
-    );
+    assert!(e.contains("in 2 key(s): optim.lr, train.log_every"), "{e}");
 }
 
 fn losses(run: &Path) -> Vec<(u64, String)> {
@@ -452,15 +620,32 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
     let d = tmpdir("sigterm");
     let args = |run: &Path| -> Vec<String> {
         [
-            "train", "--config", &smoke_cfg(), "--run-dir", run.to_str().unwrap(), "--set",
-            "train.steps=3", "--set", "train.checkpoint_every=100", "--set", "train.image_every=0",
-            "--set", "data.batch_size=1", "--set", "data.resize=[32,64]",
+            "train",
+            "--config",
+            &smoke_cfg(),
+            "--run-dir",
+            run.to_str().unwrap(),
+            "--set",
+            "train.steps=3",
+            "--set",
+            "train.checkpoint_every=100",
+            "--set",
+            "train.image_every=0",
+            "--set",
+            "data.batch_size=1",
+            "--set",
+            "data.resize=[32,64]",
         ]
         .map(String::from)
         .to_vec()
     };
     let straight = d.join("straight");
-    let o = pdcast(&args(&straight).iter().map(String::as_str).collect::<Vec<_>>());
+    let o = pdcast(
+        &args(&straight)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
 
     let run = d.join("interrupted");
@@ -478,7 +663,11 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
     }
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let o = child.wait_with_output().unwrap();
-    let e = fails(&o, 143, &["interrupted by SIGTERM after step", "--resume auto"]);
+    let e = fails(
+        &o,
+        143,
+        &["interrupted by SIGTERM after step", "--resume auto"],
+    );
     let done = losses(&run).len() as u64;
     assert!((1..3).contains(&done), "{done} steps before stopping: {e}");
     let ckpt = run.join(format!("step-{done:08}.safetensors"));

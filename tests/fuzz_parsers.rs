@@ -16,7 +16,11 @@ use std::path::{Path, PathBuf};
 /// flips, or an inserted / deleted byte; the first few are the edge cases (empty, one byte).
 fn mutants(bytes: &[u8], n: usize, seed: u64) -> Vec<Vec<u8>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut out = vec![vec![], bytes[..1].to_vec(), bytes[..bytes.len() - 1].to_vec()];
+    let mut out = vec![
+        vec![],
+        bytes[..1].to_vec(),
+        bytes[..bytes.len() - 1].to_vec(),
+    ];
     while out.len() < n {
         let mut b = bytes.to_vec();
         match rng.random_range(0..4) {
@@ -126,11 +130,26 @@ fn calibration_pose_split_and_camera_mutants_never_panic() {
     let camera = br#"{"extrinsic": {"baseline": 0.209313, "pitch": 0.038, "roll": 0.0, "x": 1.7, "y": 0.026, "yaw": -0.0195, "z": 1.18}, "intrinsic": {"fx": 2262.52, "fy": 2265.3017905988554, "u0": 1096.98, "v0": 513.137}}"#;
     // (file, how to parse it); every file's original parses
     let files: Vec<(PathBuf, Box<dyn Fn(&Path) -> bool>)> = vec![
-        (cal.join("perspective.txt"), Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok())),
-        (cal.join("calib_cam_to_velo.txt"), Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok())),
-        (cal.join("calib_cam_to_pose.txt"), Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok())),
-        (date.join("calib_cam_to_cam.txt"), Box::new(|p: &Path| calib::KittiRawCalib::load(p.parent().unwrap(), 2).is_ok())),
-        (date.join("calib_velo_to_cam.txt"), Box::new(|p: &Path| calib::KittiRawCalib::load(p.parent().unwrap(), 2).is_ok())),
+        (
+            cal.join("perspective.txt"),
+            Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok()),
+        ),
+        (
+            cal.join("calib_cam_to_velo.txt"),
+            Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok()),
+        ),
+        (
+            cal.join("calib_cam_to_pose.txt"),
+            Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok()),
+        ),
+        (
+            date.join("calib_cam_to_cam.txt"),
+            Box::new(|p: &Path| calib::KittiRawCalib::load(p.parent().unwrap(), 2).is_ok()),
+        ),
+        (
+            date.join("calib_velo_to_cam.txt"),
+            Box::new(|p: &Path| calib::KittiRawCalib::load(p.parent().unwrap(), 2).is_ok()),
+        ),
         (
             k360.join(format!("data_poses/{}/poses.txt", data_fixtures::SEQ)),
             Box::new(|p: &Path| {
@@ -145,7 +164,10 @@ fn calibration_pose_split_and_camera_mutants_never_panic() {
             kraw.join("splits/eigen_zhou/train_files.txt"),
             Box::new(|p: &Path| kitti_raw::read_split(p).is_ok_and(|(_, bad)| bad.is_empty())),
         ),
-        (put(&d, "camera.json", camera), Box::new(|p: &Path| cityscapes::read_camera(p).is_ok())),
+        (
+            put(&d, "camera.json", camera),
+            Box::new(|p: &Path| cityscapes::read_camera(p).is_ok()),
+        ),
     ];
     for (n, (file, parse)) in files.iter().enumerate() {
         let good = std::fs::read(file).unwrap();
@@ -160,7 +182,12 @@ fn calibration_pose_split_and_camera_mutants_never_panic() {
         }
         std::fs::write(file, &good).unwrap();
         // most mutants break a number, a key or a path; some only change a digit
-        assert!(refused * 3 > all.len(), "{}: only {refused} of {} refused", file.display(), all.len());
+        assert!(
+            refused * 3 > all.len(),
+            "{}: only {refused} of {} refused",
+            file.display(),
+            all.len()
+        );
     }
     std::fs::remove_dir_all(d).unwrap();
 }
@@ -177,7 +204,9 @@ fn png_label_map_mutants_are_errors_or_the_same_pixels() {
     type Read = fn(&Path) -> anyhow::Result<Vec<u8>>;
     let readers: [(&PathBuf, Read); 3] = [
         (&sem, |p| read_gray8(p).map(|x| x.data)),
-        (&inst, |p| read_gray16(p).map(|x| x.data.iter().flat_map(|v| v.to_le_bytes()).collect())),
+        (&inst, |p| {
+            read_gray16(p).map(|x| x.data.iter().flat_map(|v| v.to_le_bytes()).collect())
+        }),
         (&rgb, |p| read_rgb8(p).map(|x| x.data)),
     ];
     for (n, (file, read)) in readers.iter().enumerate() {
@@ -188,7 +217,12 @@ fn png_label_map_mutants_are_errors_or_the_same_pixels() {
             std::fs::write(&m, bytes).unwrap();
             match no_panic("png", i, || read(&m)) {
                 Err(e) => assert!(format!("{e:#}").contains("m"), "{e:#}"),
-                Ok(px) => assert_eq!(px, pixels, "{}: mutant {i} decoded to other pixels", file.display()),
+                Ok(px) => assert_eq!(
+                    px,
+                    pixels,
+                    "{}: mutant {i} decoded to other pixels",
+                    file.display()
+                ),
             }
         }
     }
@@ -204,7 +238,12 @@ fn the_binary_exits_2_on_corrupt_checkpoints() {
         std::fs::write(&p, m).unwrap();
         let out = d.join(format!("x{i}.safetensors"));
         let o = common::pdcast(&[
-            "export", "--checkpoint", p.to_str().unwrap(), "--format", "safetensors", "--out",
+            "export",
+            "--checkpoint",
+            p.to_str().unwrap(),
+            "--format",
+            "safetensors",
+            "--out",
             out.to_str().unwrap(),
         ]);
         let e = String::from_utf8_lossy(&o.stderr);

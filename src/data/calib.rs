@@ -223,9 +223,8 @@ impl Kitti360Calib {
         let pose_file = dir.join("calib_cam_to_pose.txt");
         let cam_to_pose = if pose_file.exists() {
             let m = mat_from_3x4(&KeyValues::load(&pose_file)?.floats("image_00", 12)?);
-            check_rotation(&m).map_err(|e| {
-                anyhow!("calibration {}: key image_00: {e}", pose_file.display())
-            })?;
+            check_rotation(&m)
+                .map_err(|e| anyhow!("calibration {}: key image_00: {e}", pose_file.display()))?;
             Some(m)
         } else {
             None
@@ -343,7 +342,11 @@ pub fn parse_poses(file: &Path, text: &str) -> Result<BTreeMap<i64, Mat4>> {
             .map_err(|e| anyhow!("poses {} line {}: {e}", file.display(), n + 1))?;
         let m = mat_from_3x4(&v[..12]);
         check_rotation(&m).map_err(|e| {
-            anyhow!("poses {} line {} (frame {frame}): {e}", file.display(), n + 1)
+            anyhow!(
+                "poses {} line {} (frame {frame}): {e}",
+                file.display(),
+                n + 1
+            )
         })?;
         if out.insert(frame, m).is_some() {
             bail!(
@@ -388,6 +391,31 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("missing key R_rect_00"));
+        // intrinsics and rotations a camera model can use
+        assert!(check_intrinsics([40.0, 40.0, 31.5, 23.5], Some((48, 64))).is_ok());
+        for k in [
+            [0.0, 40.0, 31.5, 23.5],
+            [40.0, -1.0, 31.5, 23.5],
+            [40.0, 40.0, 70.0, 23.5],
+            [40.0, f64::NAN, 31.5, 23.5],
+        ] {
+            assert!(check_intrinsics(k, Some((48, 64))).is_err(), "{k:?}");
+        }
+        assert!(check_rotation(&m).is_ok());
+        let mut skew = m;
+        skew[0][1] = -1.1;
+        assert!(check_rotation(&skew)
+            .unwrap_err()
+            .to_string()
+            .contains("not orthonormal"));
+        let mut mirror = IDENTITY;
+        mirror[2][2] = -1.0;
+        assert!(check_rotation(&mirror).is_err(), "det -1 is a reflection");
+        let e = parse_poses(Path::new("p.txt"), "3 2 0 0 0 0 1 0 0 0 0 1 5\n").unwrap_err();
+        assert!(e.to_string().contains("frame 3"), "{e}");
+        let twice = "3 1 0 0 0 0 1 0 0 0 0 1 5\n3 1 0 0 0 0 1 0 0 0 0 1 5\n";
+        let e = parse_poses(Path::new("p.txt"), twice).unwrap_err();
+        assert!(e.to_string().contains("listed twice"), "{e}");
         let poses = parse_poses(Path::new("poses.txt"), "3 1 0 0 0 0 1 0 0 0 0 1 5\n").unwrap();
         assert_eq!(poses[&3][2][3], 5.0);
         assert!(parse_poses(Path::new("poses.txt"), "3 1 0 0\n")

@@ -20,9 +20,9 @@ use super::config::{DataConfig, DatasetConfig, DatasetKind};
 use super::io::{
     check_png, frame_path, list_frames, read_gray8, read_text, read_velodyne, PngKind,
 };
-use super::labels::{describe_unknown, unknown_raw_ids};
 use super::kitti360 as k360;
 use super::kitti_raw as kraw;
+use super::labels::{describe_unknown, unknown_raw_ids};
 use super::pipeline::{open_reader, Role};
 
 /// One problem: the file concerned and what is wrong.

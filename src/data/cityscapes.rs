@@ -224,9 +224,9 @@ impl Cityscapes {
                 let first = entry.frame - ANNOTATED_INDEX;
                 if (first..first + SNIPPET_FRAMES).contains(&f) {
                     eprintln!(
-                    "warning: {}: missing frame of the snippet of {}; sample skipped",
-                    image_path(root, split, &entry.city, &entry.seq, f).display(),
-                    stem(&entry.city, &entry.seq, entry.frame)
+                        "warning: {}: missing frame of the snippet of {}; sample skipped",
+                        image_path(root, split, &entry.city, &entry.seq, f).display(),
+                        stem(&entry.city, &entry.seq, entry.frame)
                     );
                 }
                 stats.missing_frames += 1;

@@ -476,5 +476,23 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("data.mixed[0].root"));
+        // a repeated horizon is an error, an unsorted list is not
+        let with = |h: Vec<i64>| DataConfig {
+            root: "x".into(),
+            horizons: h,
+            ..Default::default()
+        };
+        let e = with(vec![0, 1, 1, 5]).validate().unwrap_err().to_string();
+        assert!(e.contains("horizon 1 is listed twice"), "{e}");
+        with(vec![5, 0, 3]).validate().unwrap();
+        let c = DataConfig {
+            workers: 0,
+            ..with(vec![0])
+        };
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("data.workers"));
     }
 }

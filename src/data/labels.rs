@@ -276,6 +276,17 @@ mod tests {
     }
 
     #[test]
+    fn unknown_raw_ids_are_counted() {
+        let data = [7u8, 200, 200, 44, 255, 45, 0];
+        assert_eq!(unknown_raw_ids(&data), vec![(45, 1), (200, 2)]);
+        assert_eq!(
+            describe_unknown(&unknown_raw_ids(&data)),
+            "raw id 45 on 1 pixels, raw id 200 on 2 pixels"
+        );
+        assert!(unknown_raw_ids(&[0, 7, 33, 37]).is_empty());
+    }
+
+    #[test]
     fn cs19_to_codeps14_is_the_composition_of_the_raw_tables() {
         let (raw_cs, raw_cd) = (
             LabelSet::Cityscapes19.raw_id_table(),
