@@ -240,7 +240,7 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
         ),
     ] {
         std::fs::write(&persp, &text).unwrap();
-        has_problem(&cfg, "calibration", &what);
+        has_problem(&cfg, "calibration", what);
     }
     std::fs::write(&persp, &good).unwrap();
     let poses = root.join(format!("data_poses/{SEQ}/poses.txt"));

@@ -117,6 +117,9 @@ fn put(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     p
 }
 
+/// Whether a mutated file parses.
+type Parse = Box<dyn Fn(&Path) -> bool>;
+
 #[test]
 fn calibration_pose_split_and_camera_mutants_never_panic() {
     use pdcast::data::{calib, cityscapes, kitti360, kitti_raw};
@@ -129,7 +132,7 @@ fn calibration_pose_split_and_camera_mutants_never_panic() {
     let date = kraw.join("2011_09_26");
     let camera = br#"{"extrinsic": {"baseline": 0.209313, "pitch": 0.038, "roll": 0.0, "x": 1.7, "y": 0.026, "yaw": -0.0195, "z": 1.18}, "intrinsic": {"fx": 2262.52, "fy": 2265.3017905988554, "u0": 1096.98, "v0": 513.137}}"#;
     // (file, how to parse it); every file's original parses
-    let files: Vec<(PathBuf, Box<dyn Fn(&Path) -> bool>)> = vec![
+    let files: Vec<(PathBuf, Parse)> = vec![
         (
             cal.join("perspective.txt"),
             Box::new(|p: &Path| calib::Kitti360Calib::load(p.parent().unwrap()).is_ok()),
@@ -153,7 +156,7 @@ fn calibration_pose_split_and_camera_mutants_never_panic() {
         (
             k360.join(format!("data_poses/{}/poses.txt", data_fixtures::SEQ)),
             Box::new(|p: &Path| {
-                std::fs::read_to_string(p).map_or(false, |t| calib::parse_poses(p, &t).is_ok())
+                std::fs::read_to_string(p).is_ok_and(|t| calib::parse_poses(p, &t).is_ok())
             }),
         ),
         (
