@@ -505,6 +505,22 @@ fn score_refuses_two_folders_for_one_horizon_on_either_side() {
     // `t+01` alone on the prediction side names the same horizon as GT `t+1`
     std::fs::rename(d.join("pred/t+1"), d.join("pred/t+01")).unwrap();
     assert!(score().status.success());
+    // `--out` onto a scored PNG is an input too
+    let png = d.join("gt/t+1/a_depth.png");
+    let before = std::fs::read(&png).unwrap();
+    let o = pdcast(&[
+        "score",
+        "--gt",
+        d.join("gt").to_str().unwrap(),
+        "--pred",
+        d.join("pred").to_str().unwrap(),
+        "--labels",
+        "codeps14",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    fails(&o, 2, &["is a file of the --gt folder"]);
+    assert_eq!(std::fs::read(&png).unwrap(), before);
     std::fs::remove_dir_all(d).unwrap();
 }
 

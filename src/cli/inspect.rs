@@ -145,7 +145,10 @@ fn run_swin(args: &SwinInspectArgs) -> Result<()> {
     let x = image.to_device(device).to_kind(Kind::Float);
     let _guard = tch::no_grad_guard();
     let mut times = Vec::new();
-    let runs = args.repeat.max(1);
+    if args.repeat == 0 {
+        bail!("--repeat: must be at least 1, got 0");
+    }
+    let runs = args.repeat;
     if runs > 1 {
         let _ = model.forward_t(&x, false); // warm-up
     }

@@ -82,6 +82,18 @@ pub fn run(args: &ScoreArgs) -> Result<()> {
         // checked before the scoring, with the report beside it
         for o in [out.clone(), out.with_file_name("report.md")] {
             crate::util::check_output_file(&o, &[]).context("--out")?;
+            // an existing file of the scored trees is an input, whatever its name
+            for (flag, tree) in [("--gt", &args.gt), ("--pred", &args.pred)] {
+                if let (Ok(f), Ok(t)) = (o.canonicalize(), tree.canonicalize()) {
+                    if f.starts_with(&t) {
+                        bail!(
+                            "--out: {} is a file of the {flag} folder {}; refusing to write over it",
+                            o.display(),
+                            tree.display()
+                        );
+                    }
+                }
+            }
         }
     }
     let t0 = Instant::now();
