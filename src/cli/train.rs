@@ -48,8 +48,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             bail!("--resume {}: no such checkpoint file", p.display());
         }
     }
-    // before the model and the data: a run directory that cannot be written fails now
-    crate::util::check_output_dir(&run_dir).context("--run-dir")?;
+    // before the model and the data: a run directory that cannot be written fails now (rank 0
+    // alone writes it; a check by every rank would race with rank 0's writes)
+    if dist.as_ref().is_none_or(|pg| pg.rank == 0) {
+        crate::util::check_output_dir(&run_dir).context("--run-dir")?;
+    }
     // SIGINT / SIGTERM end the run after the current step, with a checkpoint
     crate::train::interrupt::install();
     let opts = TrainOptions {

@@ -393,7 +393,7 @@ where
     // The PDC-Q of a validation run at this step; taken by the checkpoint of the same step only.
     let mut last_val: Option<f64> = None;
     while state.step < end {
-        if let Some(signal) = stop_signal(ddp.as_ref())? {
+        if let Some(signal) = stop_signal(ddp.as_ref(), state.step)? {
             // the last completed step: on disk already when a checkpoint was written at it
             let existing = checkpoint::step_file(run_dir, state.step);
             let checkpoint = if existing.is_file() || !lead {
@@ -577,12 +577,15 @@ where
 
 /// The signal that stops the run before the next step: this process's, or with several ranks
 /// any rank's (all ranks stop at the same step, so no collective waits for a rank that left).
-fn stop_signal(ddp: Option<&Ddp>) -> Result<Option<i32>> {
+fn stop_signal(ddp: Option<&Ddp>, step: u64) -> Result<Option<i32>> {
     let own = interrupt::pending();
     match ddp {
         None => Ok(own),
         Some(d) => {
-            let any = d.mean_scalars(&[own.is_some() as u8 as f64])?[0] > 0.0;
+            let any = d
+                .mean_scalars(&[own.is_some() as u8 as f64])
+                .map_err(|e| d.pg.explain_failure(step, e))?[0]
+                > 0.0;
             Ok(any.then(|| own.unwrap_or(libc::SIGTERM)))
         }
     }
