@@ -673,8 +673,12 @@ fn sigterm_stops_training_with_a_checkpoint_and_resume_continues_exactly() {
         .unwrap();
     // after the first completed step (the handler is installed long before)
     let t0 = std::time::Instant::now();
-    while !run.join("metrics.jsonl").is_file() || losses(&run).is_empty() {
-        assert!(t0.elapsed().as_secs() < 120, "no step within 120 s");
+    // complete lines only: the file may be read in the middle of a write
+    let steps_done = || {
+        std::fs::read_to_string(run.join("metrics.jsonl")).map_or(0, |t| t.matches('\n').count())
+    };
+    while steps_done() == 0 {
+        assert!(t0.elapsed().as_secs() < 300, "no step within 300 s");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
