@@ -138,15 +138,25 @@ pub fn to_bytes(
         .map_err(|e| anyhow!("serialising safetensors: {e}"))
 }
 
-/// Write named tensors with metadata atomically.
+/// Write named tensors with metadata atomically; never over a training checkpoint.
 pub fn write(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    metadata: HashMap<String, String>,
+) -> Result<()> {
+    crate::util::refuse_checkpoint(path)?;
+    write_checkpoint(path, tensors, metadata)
+}
+
+/// [`write`] that may replace a training checkpoint (the trainer's own files).
+pub fn write_checkpoint(
     path: &Path,
     tensors: &[(String, Tensor)],
     metadata: HashMap<String, String>,
 ) -> Result<()> {
     let bytes =
         to_bytes(tensors, metadata).with_context(|| format!("writing {}", path.display()))?;
-    crate::util::atomic_write(path, &bytes)
+    crate::util::atomic_write_checkpoint(path, &bytes)
 }
 
 /// Named CPU tensors and metadata of a safetensors file. When the file carries a `crc32`
@@ -207,6 +217,18 @@ pub fn from_bytes(bytes: &[u8]) -> Result<Loaded> {
         let t = Tensor::f_from_data_size(view.data(), &shape, kind)
             .with_context(|| format!("tensor {name}"))?;
         tensors.insert(name.clone(), t);
+    }
+    // pdcast writes both checksums: a file with one of them, or a pdcast file with neither, had
+    // a checksum key damaged (and would otherwise go unverified)
+    let pdcast_file = metadata
+        .get("format")
+        .is_some_and(|f| f.starts_with("pdcast-"));
+    match (metadata.contains_key("crc32"), metadata.contains_key("crc32_meta")) {
+        (true, true) => {}
+        (false, false) if !pdcast_file => {}
+        _ => bail!(
+            "checksum entries `crc32` / `crc32_meta` incomplete in the metadata: the file is corrupt"
+        ),
     }
     if let Some(want) = metadata.get("crc32") {
         let crc = content_crc(

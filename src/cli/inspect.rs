@@ -124,6 +124,8 @@ fn run_swin(args: &SwinInspectArgs) -> Result<()> {
         ModeArg::Official => SwinMode::Official,
     };
     let cfg = SwinConfig::tiny().with_mode(mode);
+    crate::util::check_output_file(&args.output, &[&args.input, &args.weights])
+        .context("--output")?;
     let image = read_image(args)?;
     let (n, _, h, w) = image.size4()?;
     cfg.check_input_size(h, w)
@@ -143,7 +145,10 @@ fn run_swin(args: &SwinInspectArgs) -> Result<()> {
     let x = image.to_device(device).to_kind(Kind::Float);
     let _guard = tch::no_grad_guard();
     let mut times = Vec::new();
-    let runs = args.repeat.max(1);
+    if args.repeat == 0 {
+        bail!("--repeat: must be at least 1, got 0");
+    }
+    let runs = args.repeat;
     if runs > 1 {
         let _ = model.forward_t(&x, false); // warm-up
     }

@@ -78,6 +78,24 @@ pub fn run(args: &ScoreArgs) -> Result<()> {
         metrics: MetricsConfig::new(labels, depth),
         threads: args.threads,
     };
+    if let Some(out) = &args.out {
+        // checked before the scoring, with the report beside it
+        for o in [out.clone(), out.with_file_name("report.md")] {
+            crate::util::check_output_file(&o, &[]).context("--out")?;
+            // an existing file of the scored trees is an input, whatever its name
+            for (flag, tree) in [("--gt", &args.gt), ("--pred", &args.pred)] {
+                if let (Ok(f), Ok(t)) = (o.canonicalize(), tree.canonicalize()) {
+                    if f.starts_with(&t) {
+                        bail!(
+                            "--out: {} is a file of the {flag} folder {}; refusing to write over it",
+                            o.display(),
+                            tree.display()
+                        );
+                    }
+                }
+            }
+        }
+    }
     let t0 = Instant::now();
     let report = score_dirs(&args.gt, &args.pred, &opts)?;
     let secs = t0.elapsed().as_secs_f64();
