@@ -36,6 +36,36 @@ fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
     (a - b).abs().max().double_value(&[])
 }
 
+fn worst_of(a: &[Tensor], b: &[Tensor]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| max_diff(x, y))
+        .fold(0.0, f64::max)
+}
+
+/// `got` against `reference()` (the per-horizon / per-pair path), asserted within 4 × the
+/// reference's thread-count floor and at least 4 × 64 ulp of `scale` (the largest reference
+/// value, or `Some` fixed scale); the measured line is recorded as `name`.
+fn assert_within_floor(
+    name: &str,
+    got: &[Tensor],
+    reference: impl Fn() -> Vec<Tensor>,
+    scale: Option<f64>,
+) {
+    let one = reference();
+    let worst = worst_of(got, &one);
+    let floor = common::thread_floor(&reference, |a, b| worst_of(a, b));
+    let scale = scale.unwrap_or_else(|| {
+        one.iter()
+            .map(|t| t.abs().max().double_value(&[]))
+            .fold(0.0, f64::max)
+    });
+    let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
+    common::measured(&format!("batched_paths/{name}"), worst, floor, tol);
+    println!("{name}: max |Δ| = {worst:.3e} (floor {floor:.3e}, tol {tol:.3e})");
+    assert!(worst <= tol, "{name}: {worst} > {tol} (floor {floor})");
+}
+
 #[test]
 fn stacked_decoding_equals_one_horizon_at_a_time() {
     for model in [
@@ -65,31 +95,15 @@ fn stacked_decoding_equals_one_horizon_at_a_time() {
             }
             v
         };
-        let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
-            a.iter()
-                .zip(b)
-                .map(|(x, y)| max_diff(x, y))
-                .fold(0.0, f64::max)
-        };
-        let one = per_horizon();
-        let worst = worst_of(&all, &one);
         // Floor: the reference at another thread count. Stacking horizons changes the batch of
         // every decoder convolution (other kernels, other blocking), a reordering like the one
-        // threads cause, so tol = 4 × floor, and at least 4 × 64 ulp of the largest output.
-        let floor = common::thread_floor(per_horizon, worst_of);
-        let scale = one
-            .iter()
-            .map(|t| t.abs().max().double_value(&[]))
-            .fold(0.0, f64::max);
-        let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
-        common::measured(
-            &format!("batched_paths/stacked decoding {model}"),
-            worst,
-            floor,
-            tol,
+        // threads cause.
+        assert_within_floor(
+            &format!("stacked decoding {model}"),
+            &all,
+            per_horizon,
+            None,
         );
-        println!("{model}: stacked vs per-horizon decoding, max |Δ| = {worst:.3e}");
-        assert!(worst <= tol, "{model}: {worst} > {tol} (floor {floor})");
     }
 }
 
@@ -117,20 +131,9 @@ fn batched_poses_and_photometric_loss_equal_per_horizon_calls() {
         v
     };
     let batched: Vec<Tensor> = poses.iter().flatten().map(Tensor::shallow_clone).collect();
-    let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| max_diff(x, y))
-            .fold(0.0, f64::max)
-    };
-    let worst_pose = worst_of(&batched, &per_pair());
     // floor: the per-pair reference at another thread count; poses are 4×4 transforms with
     // entries ≤ ~1, rounding counted at scale 1
-    let floor = common::thread_floor(per_pair, worst_of);
-    let tol = common::tol_from_floor(floor, 4.0, 64.0, 1.0);
-    common::measured("batched_paths/poses", worst_pose, floor, tol);
-    println!("poses: batched distinct pairs vs per pair, max |Δ| = {worst_pose:.3e}");
-    assert!(worst_pose <= tol, "{worst_pose} > {tol} (floor {floor})");
+    assert_within_floor("poses", &batched, per_pair, Some(1.0));
 
     // photometric terms: all horizons in one grouped call vs one call per horizon
     let out = tch::no_grad(|| task.forward(&batch, false)).unwrap();
@@ -168,23 +171,7 @@ fn batched_poses_and_photometric_loss_equal_per_horizon_calls() {
         .iter()
         .flat_map(|&k| [photo.get(k as i64), smooth.get(k as i64)])
         .collect();
-    let worst_of = |a: &Vec<Tensor>, b: &Vec<Tensor>| {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| max_diff(x, y))
-            .fold(0.0, f64::max)
-    };
-    let one = per_horizon();
-    let worst = worst_of(&grouped, &one);
     // floor: the per-horizon reference at another thread count; the terms are means of
     // per-pixel errors of order 0.1, rounding counted at the largest term
-    let floor = common::thread_floor(per_horizon, worst_of);
-    let scale = one
-        .iter()
-        .map(|t| t.abs().max().double_value(&[]))
-        .fold(0.0, f64::max);
-    let tol = common::tol_from_floor(floor, 4.0, 64.0, scale);
-    common::measured("batched_paths/photometric terms", worst, floor, tol);
-    println!("photometric: grouped vs per horizon, max |Δ| = {worst:.3e}");
-    assert!(worst <= tol, "{worst} > {tol} (floor {floor})");
+    assert_within_floor("photometric terms", &grouped, per_horizon, None);
 }
