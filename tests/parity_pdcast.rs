@@ -74,8 +74,8 @@ fn randomise(vs: &tch::nn::VarStore) {
 /// Record one comparison (common::measured) and keep it as a failure when above `tol`.
 fn judge(fails: &mut Vec<String>, name: String, diff: f64, floor: f64, tol: f64) {
     common::measured(&format!("parity_pdcast/{name}"), diff, floor, tol);
-    // written so that a NaN difference fails
-    if !(diff <= tol) {
+    // a NaN difference fails too
+    if diff.is_nan() || diff > tol {
         fails.push(format!(
             "{name}: {diff:.3e} > tol {tol:.3e} (floor {floor:.3e})"
         ));
