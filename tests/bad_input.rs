@@ -106,6 +106,22 @@ fn smoke_checkpoint() -> PathBuf {
     smoke_run().0.join("step-00000000.safetensors")
 }
 
+/// `pdcast eval` of the smoke checkpoint on `cfg` into `out`, with extra flags.
+fn eval_smoke(cfg: &Path, out: &Path, extra: &[&str]) -> Output {
+    let ckpt = smoke_checkpoint();
+    let mut args = vec![
+        "eval",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    pdcast(&args)
+}
+
 #[test]
 fn stale_temporaries_are_removed_and_a_fresh_start_is_announced() {
     let (run, err) = smoke_run();
@@ -279,16 +295,7 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
         "train wrote into its run directory"
     );
     let out = run.join("eval");
-    let ckpt = smoke_checkpoint();
-    let o = pdcast(&[
-        "eval",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--checkpoint",
-        ckpt.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = eval_smoke(&cfg, &out, &[]);
     fails(
         &o,
         2,
@@ -320,17 +327,7 @@ fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
         "raw id 200 on 6 pixels not in the label table",
     );
     let out = tmpdir("semantic-eval");
-    let o = pdcast(&[
-        "eval",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--checkpoint",
-        smoke_checkpoint().to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--limit",
-        "1",
-    ]);
+    let o = eval_smoke(&cfg, &out, &["--limit", "1"]);
     let e = stderr(&o);
     assert!(o.status.success(), "{e}");
     let warned: Vec<&str> = e
@@ -359,17 +356,7 @@ fn eval_names_a_missing_input_frame() {
     let (root, cfg) = fixture_tree("missing-frame");
     std::fs::remove_file(data_fixtures::kitti360_image_path(&root, 7)).unwrap();
     let out = tmpdir("missing-frame-eval");
-    let o = pdcast(&[
-        "eval",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--checkpoint",
-        smoke_checkpoint().to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--limit",
-        "1",
-    ]);
+    let o = eval_smoke(&cfg, &out, &["--limit", "1"]);
     let e = stderr(&o);
     assert!(
         e.lines()
