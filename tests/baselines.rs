@@ -4,8 +4,8 @@
 //! other branch; `pdcast eval` gives each its rows (model and last seen frame); the Oracle is
 //! refused by `predict`; and the full-size parameter counts of every model (docs/benchmarks.md).
 use pdcast::config::Config;
-use pdcast::model::registry::{build_task, load_checkpoint_task};
 use pdcast::model::task::{ForecastTask, FrameInput};
+use pdcast::run::{build_task, load_checkpoint_task};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};

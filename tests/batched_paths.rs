@@ -6,8 +6,8 @@ use pdcast::config::Config;
 use pdcast::data::batch::{collate, Batch};
 use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
-use pdcast::model::registry::build_task;
 use pdcast::model::task::ForecastTask;
+use pdcast::run::build_task;
 use tch::{Kind, Tensor};
 
 fn setup(model: &str) -> (Config, ForecastTask, Batch) {

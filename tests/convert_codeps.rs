@@ -7,8 +7,8 @@
 use pdcast::config::Config;
 use pdcast::model::depth_decoder::{DepthDecoder, DepthDecoderConfig};
 use pdcast::model::panoptic_decoder::{PanopticDecoder, PanopticDecoderConfig};
-use pdcast::model::registry::build_task;
 use pdcast::model::task::ForecastTask;
+use pdcast::run::build_task;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

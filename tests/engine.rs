@@ -76,7 +76,13 @@ impl Task for Regress {
     fn var_store(&self) -> &nn::VarStore {
         &self.vs
     }
-    fn step(&self, samples: Vec<Self::Sample>, train: bool, _pics: bool) -> Result<StepOutput> {
+    fn step(
+        &self,
+        _cfg: &Config,
+        samples: Vec<Self::Sample>,
+        train: bool,
+        _pics: bool,
+    ) -> Result<StepOutput> {
         let n = samples.len() as i64;
         let x: Vec<f32> = samples.iter().flat_map(|s| s.0.iter().copied()).collect();
         let y: Vec<f32> = samples.iter().map(|s| s.1).collect();
@@ -355,19 +361,19 @@ fn accumulation_equals_the_gradient_of_the_joined_batch() {
     let mut fresh = Regress::new(c.seed);
     fresh.dropout = false;
     let l1 = fresh
-        .step(b1.clone(), true, false)
+        .step(&c, b1.clone(), true, false)
         .unwrap()
         .losses
         .total
         .double_value(&[]);
     let l2 = fresh
-        .step(b2.clone(), true, false)
+        .step(&c, b2.clone(), true, false)
         .unwrap()
         .losses
         .total
         .double_value(&[]);
     let joined: Vec<_> = b1.into_iter().chain(b2).collect();
-    let out = fresh.step(joined, true, false).unwrap();
+    let out = fresh.step(&c, joined, true, false).unwrap();
     let mse = out.losses.terms[0].1.shallow_clone();
     // the joined MSE is the mean of the halves; the L1 likewise: so the total's gradient is too
     out.losses.total.backward();

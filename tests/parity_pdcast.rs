@@ -13,7 +13,7 @@ use pdcast::config::Config;
 use pdcast::data::batch::collate;
 use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
-use pdcast::model::registry::build_task;
+use pdcast::run::build_task;
 use pdcast::train::checkpoint::{self, TrainState};
 use pdcast::train::optim::Optimizer;
 use serde_json::Value;

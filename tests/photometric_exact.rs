@@ -1383,7 +1383,7 @@ fn smoke_task(root: &Path, (h, w): (usize, usize)) -> ForecastTask {
     )
     .unwrap();
     tch::manual_seed(0);
-    pdcast::model::registry::build_task(&cfg).unwrap()
+    pdcast::run::build_task(&cfg).unwrap()
 }
 
 /// One tree rendered at `native` with `frames` frames per sequence, read at `feed`, each of

@@ -12,8 +12,8 @@ use pdcast::data::batch::{collate, Batch};
 use pdcast::data::io::read_gray16;
 use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
-use pdcast::model::registry::build_task;
 use pdcast::model::task::ForecastTask;
+use pdcast::run::build_task;
 use std::path::Path;
 use tch::{Kind, Tensor};
 

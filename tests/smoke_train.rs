@@ -134,7 +134,7 @@ fn smoke_training_resume_and_export() {
 
     // the checkpoint reloads; exports load in Python and match the Rust forward
     let ckpt = a.join("step-00000008.safetensors");
-    let (cfg, task) = pdcast::model::registry::load_checkpoint_task(&ckpt, &[]).unwrap();
+    let (cfg, task) = pdcast::run::load_checkpoint_task(&ckpt, &[]).unwrap();
     let fixture = dir.join("io.safetensors");
     {
         // the Rust forward at batch 1 and 3; the modules are traced at batch 2

@@ -4,9 +4,9 @@
 //! the smoke tree writes, for each step, the PNGs `pdcast predict` writes for the same window,
 //! and a GIF with one frame per step showing the dataset's GT.
 use pdcast::config::Config;
-use pdcast::model::registry::build_task;
 use pdcast::model::stream::{FeatureCache, FrameRing};
 use pdcast::model::task::HorizonOutputs;
+use pdcast::run::build_task;
 use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor};
 

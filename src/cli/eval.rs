@@ -13,13 +13,14 @@ use crate::config::Config;
 use crate::config::PostProcessConfig;
 use crate::data::config::DatasetKind;
 use crate::metrics::depth::DepthConfig;
-use crate::metrics::evaluate::{evaluate, EvalOptions, EvalSample};
+use crate::metrics::evaluate::{evaluate, EvalOptions};
 use crate::metrics::report::{markdown_with, Layout};
 use crate::metrics::score::encode_rgb8;
-use crate::model::registry::load_checkpoint_task;
+use crate::metrics::EvalSample;
 use crate::model::task::FrameInput;
+use crate::run::load_checkpoint_task;
 use crate::util::atomic_write;
-use crate::viz::{labelled_grid, to_picture, Column};
+use crate::viz::{labelled_grid, to_picture};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use std::path::PathBuf;
@@ -48,8 +49,12 @@ pub struct EvalArgs {
     /// Eigen split; everything otherwise), garg, none
     #[arg(long, default_value = "auto")]
     pub depth_crop: String,
+    /// metres: GT depth below this is not scored, and predictions are clamped up to it
+    /// (Monodepth2 MIN_DEPTH)
     #[arg(long, default_value_t = 1e-3)]
     pub min_depth: f64,
+    /// metres: GT depth above this is not scored, and predictions are clamped down to it
+    /// (Monodepth2 MAX_DEPTH, the KITTI 80 m cap)
     #[arg(long, default_value_t = 80.0)]
     pub max_depth: f64,
     /// stuff segments below this many pixels become void (CoDEPS 0, Panoptic-DeepLab 2048);
@@ -275,14 +280,28 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         write_picture(&path, s, data_cfg.data.label_set, r.depth_range)?;
         pictures.push(path.display().to_string());
     }
-    print!("{md}");
+    print!("{}", headline(&md));
     println!(
-        "eval: report {} and {}; pictures of the first sample: {}",
+        "eval: full report (per threshold, per class, depth errors, protocol) {} and {}; \
+         pictures of the first sample: {}",
         md_path.display(),
         out.join("metrics.json").display(),
         pictures.join(", ")
     );
     Ok(())
+}
+
+/// The report's first table (its headline: PDC-Q, PQ and RMSE per horizon, or the paper
+/// table's layout), what `eval` prints; the rest is in the report file.
+fn headline(md: &str) -> &str {
+    let Some(start) = md.find("\n## ") else {
+        return md;
+    };
+    let body = &md[start + 1..];
+    match body[3..].find("\n## ") {
+        Some(end) => &body[..3 + end + 1],
+        None => body,
+    }
 }
 
 /// The labelled picture (inputs, GT and forecast per horizon) of one evaluated sample.
@@ -292,19 +311,9 @@ fn write_picture(
     labels: crate::data::labels::LabelSet,
     depth_range: (f64, f64),
 ) -> Result<()> {
-    let cols: Vec<Column> = (0..s.horizons.len())
-        .map(|i| Column {
-            horizon: s.horizons[i],
-            panoptic: s.panoptic[i].shallow_clone(),
-            depth: s.depth[i].shallow_clone(),
-            gt_image: Some(s.gt_image[i].shallow_clone()),
-            gt_panoptic: s.gt_panoptic[i].as_ref().map(|t| t.shallow_clone()),
-            gt_depth: Some(s.gt_depth[i].shallow_clone()),
-        })
-        .collect();
     let pic = to_picture(
         "grid",
-        &labelled_grid(&s.inputs, &cols, labels, depth_range),
+        &labelled_grid(&s.inputs, &s.columns, labels, depth_range),
     )?;
     atomic_write(path, &encode_rgb8(pic.height, pic.width, &pic.rgb)?)
 }

@@ -18,8 +18,8 @@
 //!   The batch size is free (every reshape keeps it as -1); the feed size is fixed at trace time
 //!   (the dense Swin padding and the window grid are computed from it).
 use crate::model::depth_decoder::disp_to_depth;
-use crate::model::registry::load_checkpoint_task;
 use crate::model::task::FrameInput;
+use crate::run::load_checkpoint_task;
 use anyhow::{anyhow, bail, Context, Result};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

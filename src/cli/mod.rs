@@ -7,6 +7,7 @@ pub mod check_data;
 pub mod doctor;
 pub mod eval;
 pub mod export;
+pub mod forecast_io;
 pub mod gen_data;
 pub mod inspect;
 pub mod predict;

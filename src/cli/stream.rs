@@ -9,13 +9,14 @@
 //! When the frames lie in the tree of the config's dataset (either of its splits) and the
 //! dataset has the window as a sample, the picture shows the real frame t+Δ, its GT panoptic
 //! map and its GT depth next to the forecast of that frame.
-use super::predict::{
+use super::forecast_io::{
     check_same_size, load_forecaster, read_feed_frame, stem_of, write_horizons, ForecastRunArgs,
 };
 use crate::config::Config;
 use crate::data::batch::{collate, Batch};
 use crate::data::loader::{Dataset, Draw};
 use crate::data::pipeline::{build_dataset, PdDataset, Role};
+use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::postprocess;
 use crate::model::stream::FrameRing;
 use crate::train::log::Picture;
@@ -33,9 +34,6 @@ pub struct StreamArgs {
     /// the video: one folder (its PNG / JPEG files in name order) or the frame files in order
     #[arg(long, num_args = 1.., required = true)]
     pub frames: Vec<PathBuf>,
-    /// override a key of the config: --set data.root=DIR (repeatable)
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
     /// how long the GIF shows each step, in milliseconds
     #[arg(long, default_value_t = 250)]
     pub gif_delay_ms: u32,
@@ -136,15 +134,17 @@ impl GtIndex {
     }
 }
 
-/// Fills the GT cells of `cols` from the dataset's sample of the window.
-fn add_gt(cols: &mut [Column], b: &Batch) {
-    for (k, t) in b.targets.iter().enumerate() {
-        if let Some(c) = cols.iter_mut().find(|c| c.horizon == t.horizon) {
-            c.gt_image = Some(b.target_image(k).get(0));
-            c.gt_panoptic = t.panoptic.as_ref().map(|p| p.panoptic.get(0));
-            c.gt_depth = Some(t.depth.get(0));
-        }
-    }
+/// The GT cells of `cols` from the dataset's sample of the window, the depth drawn as `depth`
+/// scores it (median-scaled for a self-supervised model).
+fn add_gt(cols: Vec<Column>, b: &Batch, depth: &DepthConfig) -> Vec<Column> {
+    cols.into_iter()
+        .map(
+            |c| match b.targets.iter().position(|t| t.horizon == c.horizon) {
+                Some(k) => c.with_gt(b, k).median_scaled(depth).to_cpu(),
+                None => c,
+            },
+        )
+        .collect()
 }
 
 /// Pads every picture with black to the largest size among them (a GIF has one size; windows
@@ -164,7 +164,7 @@ fn pad_to_common(pics: &mut [Picture]) {
 
 pub fn run(args: &StreamArgs) -> Result<()> {
     let _g = tch::no_grad_guard();
-    let (feed, post, cfg, task) = load_forecaster(&args.run, &args.set)?;
+    let (feed, post, cfg, task) = load_forecaster(&args.run)?;
     let files = frame_files(&args.frames)?;
     let k = task.model.past_frames() as usize;
     if files.len() < k {
@@ -176,6 +176,10 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     let horizons = feed.data.horizons.clone();
     let labels = cfg.data.label_set;
     let gt = GtIndex::open(&feed);
+    let depth_cfg = DepthConfig {
+        median_scaling: !cfg.loss.weights.supervised_depth_on(),
+        ..Default::default()
+    };
     let model = task.model.as_ref();
     let dev = task.vs.device();
     let mut ring = FrameRing::new(k);
@@ -208,7 +212,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         let stem = stem_of(path);
         let mut cols = write_horizons(&args.run.out, &horizons, &stem, &out, native, labels)?;
         if let Some(b) = gt.as_ref().map(|g| g.sample(path)).transpose()?.flatten() {
-            add_gt(&mut cols, &b);
+            cols = add_gt(cols, &b, &depth_cfg);
             with_gt += 1;
         }
         let frames: Vec<Tensor> = inputs.iter().map(Tensor::shallow_clone).collect();

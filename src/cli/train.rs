@@ -1,7 +1,7 @@
 //! `pdcast train --config CFG [--set key=value]... [--run-dir DIR] [--resume auto|PATH]`.
 use crate::config::Config;
 use crate::config::DistBackend;
-use crate::train::dist::{has_nccl, DistEnv, ProcessGroup};
+use crate::dist::{has_nccl, DistEnv, ProcessGroup};
 use crate::train::trainer::{Resume, TrainOptions};
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
@@ -61,7 +61,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         stop_at: args.stop_at_step,
         dist,
     };
-    let summary = crate::model::registry::train(&cfg, &opts)?;
+    let summary = crate::run::train(&cfg, &opts)?;
     match &summary.last_checkpoint {
         Some(p) => println!(
             "trained to step {}; checkpoint {}",

@@ -26,7 +26,7 @@ use super::cityscapes_dvps::CITYSCAPES_SIZE;
 use super::config::DatasetKind;
 use super::io::{check_size, read_gray16, read_gray8, read_rgb8, read_text};
 use super::labels::LABEL_DIVISOR;
-use super::pipeline::{Reader, ReaderOptions};
+use super::reader::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats, Labels};
 
 /// Snippet index of the annotated frame (0-based; "the 20th frame").

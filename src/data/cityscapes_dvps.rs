@@ -20,7 +20,7 @@ use super::augment::{resize_image, resize_nearest, scale_intrinsics};
 use super::cityscapes as cs;
 use super::io::{check_size, read_gray16, read_rgb8};
 use super::labels::{LABEL_DIVISOR, VOID_PANOPTIC};
-use super::pipeline::{Reader, ReaderOptions};
+use super::reader::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats, Labels};
 use crate::data::config::DatasetKind;
 

@@ -22,7 +22,7 @@ use super::augment::{resize_image, resize_nearest, scale_intrinsics};
 use super::calib::{mat_inv, mat_mul, parse_poses, Kitti360Calib, Mat4};
 use super::io::{frame_path, list_frames, read_gray16, read_gray8, read_rgb8, read_text};
 use super::lidar::{PixelRule, Projector};
-use super::pipeline::{Reader, ReaderOptions};
+use super::reader::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats, Labels};
 use crate::data::config::DatasetKind;
 

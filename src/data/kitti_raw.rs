@@ -17,7 +17,7 @@ use super::augment::{resize_image, scale_intrinsics};
 use super::calib::KittiRawCalib;
 use super::io::{frame_path, list_frames, read_rgb8, read_text};
 use super::lidar::{PixelRule, Projector};
-use super::pipeline::{Reader, ReaderOptions};
+use super::reader::{Reader, ReaderOptions};
 use super::sample::{Clip, IndexStats};
 use crate::data::config::DatasetKind;
 

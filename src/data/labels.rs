@@ -37,7 +37,9 @@ const fn c(name: &'static str, thing: bool, color: [u8; 3]) -> ClassInfo {
     ClassInfo { name, thing, color }
 }
 
-/// codeps14 (CoDEPS `datasets/codeps_labels.py`, `datasets/dataset.py`).
+/// codeps14 (CoDEPS `datasets/codeps_labels.py`, `datasets/dataset.py`). Colours are
+/// cityscapesScripts' except truck (and train in cityscapes19), moved away from car's (and bus's)
+/// dark blue so that every thing class reads apart in the pictures (docs/formats.md, "Pictures").
 const CODEPS14: [ClassInfo; 14] = [
     c("road", false, [128, 64, 128]),
     c("sidewalk", false, [244, 35, 232]),
@@ -51,11 +53,12 @@ const CODEPS14: [ClassInfo; 14] = [
     c("person", true, [220, 20, 60]),
     c("rider", true, [255, 0, 0]),
     c("car", true, [0, 0, 142]),
-    c("truck", true, [0, 0, 70]),
+    c("truck", true, [0, 200, 120]),
     c("two-wheeler", true, [119, 11, 32]),
 ];
 
-/// cityscapes19 (kitti360Scripts `labels.py` trainIds; colours from cityscapesScripts labels.py).
+/// cityscapes19 (kitti360Scripts `labels.py` trainIds; colours from cityscapesScripts labels.py,
+/// truck and train changed as in codeps14).
 const CITYSCAPES19: [ClassInfo; 19] = [
     c("road", false, [128, 64, 128]),
     c("sidewalk", false, [244, 35, 232]),
@@ -71,9 +74,9 @@ const CITYSCAPES19: [ClassInfo; 19] = [
     c("person", true, [220, 20, 60]),
     c("rider", true, [255, 0, 0]),
     c("car", true, [0, 0, 142]),
-    c("truck", true, [0, 0, 70]),
+    c("truck", true, [0, 200, 120]),
     c("bus", true, [0, 60, 100]),
-    c("train", true, [0, 80, 100]),
+    c("train", true, [150, 100, 255]),
     c("motorcycle", true, [0, 0, 230]),
     c("bicycle", true, [119, 11, 32]),
 ];
@@ -251,6 +254,38 @@ pub fn warn_unknown_raw_ids(path: &std::path::Path, data: &[u8]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Thing instances are tinted by ±48 per channel in the pictures (`viz::panoptic_colormap`),
+    /// so two thing classes (or a thing and void, black) much closer than 2·48 would blend; 70 keeps
+    /// the cityscapesScripts pairs person / rider (72) and car / bus (73).
+    #[test]
+    fn thing_colours_read_apart() {
+        for labels in [LabelSet::Codeps14, LabelSet::Cityscapes19] {
+            let things: Vec<(&str, [u8; 3])> = labels
+                .classes()
+                .iter()
+                .filter(|c| c.thing)
+                .map(|c| (c.name, c.color))
+                .chain([("void", [0, 0, 0])])
+                .collect();
+            for (i, a) in things.iter().enumerate() {
+                for b in &things[i + 1..] {
+                    let d =
+                        a.1.iter()
+                            .zip(b.1)
+                            .map(|(&x, y)| (x as f64 - y as f64).powi(2));
+                    let d = d.sum::<f64>().sqrt();
+                    assert!(
+                        d >= 70.0,
+                        "{}: {} and {} are {d:.0} apart",
+                        labels.name(),
+                        a.0,
+                        b.0
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn tables_match_the_reference() {

@@ -14,6 +14,7 @@ pub mod labels;
 pub mod lidar;
 pub mod loader;
 pub mod pipeline;
+pub mod reader;
 pub mod sample;
 pub mod synth;
 pub mod targets;

@@ -1,4 +1,4 @@
-//! The sample pipeline: readers → crop → Panoptic-DeepLab targets → flip → colour jitter.
+//! The sample pipeline: readers (`reader.rs`, opened here by kind) → crop → Panoptic-DeepLab targets → flip → colour jitter.
 //!
 //! [`PdDataset`] implements the loader's [`Dataset`] over one or more readers (mixed resolution:
 //! each configured dataset is its own batch group, so a batch never mixes sizes). Randomness
@@ -22,41 +22,9 @@ use super::kitti_raw::KittiRaw;
 use super::labels::LabelSet;
 use super::lidar::{cache_folder, DepthCache};
 use super::loader::{Dataset, Draw, LoaderOptions};
+use super::reader::{Reader, ReaderOptions};
 use super::sample::{Clip, FramePlan, IndexStats, Sample, TargetSample};
 use super::targets::{panoptic_targets, small_area, PanopticTargets, TargetParams};
-
-/// What a reader needs besides its root and split.
-#[derive(Debug, Clone)]
-pub struct ReaderOptions {
-    pub plan: FramePlan,
-    /// feed size (H, W)
-    pub feed: (usize, usize),
-    pub labels: LabelSet,
-    pub max_depth: f64,
-    pub velodyne_x_depth: bool,
-    pub cache: DepthCache,
-    pub sample_stride: usize,
-    /// frames to subtract from a split entry to get its anchor (kitti-raw `entry_frame`)
-    pub entry_shift: i64,
-    /// video frames per plan step (cityscapes `frame_stride`)
-    pub frame_stride: usize,
-    /// cityscapes-dvps: Cityscapes `camera/` folder for per-snippet intrinsics (empty: none)
-    pub camera_dir: String,
-}
-
-/// A dataset reader: indexed anchors → decoded clips at feed resolution.
-pub trait Reader: Send + Sync {
-    fn kind(&self) -> DatasetKind;
-    fn len(&self) -> usize;
-    fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    /// a readable name of sample `i` (dataset/sequence/anchor frame)
-    fn name(&self, i: usize) -> String;
-    fn load(&self, i: usize) -> Result<Clip>;
-    /// why candidate anchors were dropped while indexing
-    fn stats(&self) -> IndexStats;
-}
 
 /// Training (augmented, cropped) or validation (plain feed size).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,8 +55,14 @@ pub fn open_reader(
 ) -> Result<Box<dyn Reader>> {
     let root = Path::new(&d.root);
     if !root.is_dir() {
+        let cwd = std::env::current_dir().map_or_else(|_| "?".into(), |c| c.display().to_string());
+        let rel = if root.is_relative() {
+            format!(" (relative to the working directory {cwd})")
+        } else {
+            String::new()
+        };
         bail!(
-            "{} root {}: not a folder (set data.root)",
+            "{} root {}{rel}: not a folder (set data.root)",
             d.kind.name(),
             root.display()
         );

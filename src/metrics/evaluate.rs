@@ -1,6 +1,7 @@
 //! `pdcast eval` as a library call: run a trained forecaster over the validation split of a
 //! config, post-process every horizon, and score it together with the last-seen-frame baseline
 //! (the Δ = 0 prediction copied to every horizon: the paper's "Last seen frame" row).
+use super::column::{Column, EvalSample};
 use super::depth::DepthConfig;
 use super::forecast::{ForecastMetrics, ForecastReport, MetricsConfig};
 use super::postprocess::{panoptic_fusion, PanopticPrediction};
@@ -50,45 +51,26 @@ pub struct EvalOutcome {
     pub groups: Vec<String>,
 }
 
-/// One validation sample as the labelled picture shows it (`[3, H, W]` frames in [0, 1],
-/// `[H, W]` panoptic maps, `[1, H, W]` depth in metres; on the CPU), per scored horizon.
-#[derive(Debug)]
-pub struct EvalSample {
-    pub inputs: Vec<Tensor>,
-    pub horizons: Vec<i64>,
-    pub panoptic: Vec<Tensor>,
-    pub depth: Vec<Tensor>,
-    pub gt_image: Vec<Tensor>,
-    pub gt_panoptic: Vec<Option<Tensor>>,
-    pub gt_depth: Vec<Tensor>,
-}
-
-impl EvalSample {
-    /// Sample 0 of `b` with the forecasts `out` of its horizons.
-    fn new(b: &Batch, out: &BTreeMap<i64, Forecast>) -> Self {
-        let cpu = |t: Tensor| t.to_device(tch::Device::Cpu);
-        let imgs = b.images.get(0);
-        let mut s = Self {
-            inputs: (0..imgs.size()[0]).map(|i| cpu(imgs.get(i))).collect(),
-            horizons: vec![],
-            panoptic: vec![],
-            depth: vec![],
-            gt_image: vec![],
-            gt_panoptic: vec![],
-            gt_depth: vec![],
-        };
-        for (k, t) in b.targets.iter().enumerate() {
+/// Sample 0 of `b` with the forecasts `out` of its horizons, on the CPU, its depth drawn as
+/// `depth` scores it.
+fn first_sample(b: &Batch, out: &BTreeMap<i64, Forecast>, depth: &DepthConfig) -> EvalSample {
+    let imgs = b.images.get(0);
+    let inputs = (0..imgs.size()[0])
+        .map(|i| imgs.get(i).to_device(tch::Device::Cpu))
+        .collect();
+    let columns = b
+        .targets
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
             let f = &out[&t.horizon];
-            s.horizons.push(t.horizon);
-            s.panoptic.push(cpu(f.panoptic.panoptic.get(0)));
-            s.depth.push(cpu(f.depth.get(0)));
-            s.gt_image.push(cpu(b.target_image(k).get(0)));
-            s.gt_panoptic
-                .push(t.panoptic.as_ref().map(|p| cpu(p.panoptic.get(0))));
-            s.gt_depth.push(cpu(t.depth.get(0)));
-        }
-        s
-    }
+            Column::new(t.horizon, f.panoptic.panoptic.get(0), f.depth.get(0))
+                .with_gt(b, k)
+                .median_scaled(depth)
+                .to_cpu()
+        })
+        .collect();
+    EvalSample { inputs, columns }
 }
 
 /// What a forecaster predicts for one horizon, post-processed.
@@ -205,7 +187,7 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
             None => forecast(model, &frames, &wanted, labels, &opts.post),
         };
         if first.is_none() {
-            first = Some(EvalSample::new(&b, &out));
+            first = Some(first_sample(&b, &out, &opts.depth));
         }
         let last = &out[&0];
         for t in &b.targets {

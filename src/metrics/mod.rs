@@ -1,6 +1,7 @@
 //! Evaluation: Panoptic-DeepLab post-processing, PQ, PDC-Q and depth metrics, the per-horizon
 //! evaluator shared by `eval`, `score` and validation, the PNG-folder scorer and the reports.
 //! Decisions are documented in docs/metrics.md.
+pub mod column;
 pub mod depth;
 pub mod evaluate;
 pub mod forecast;
@@ -10,6 +11,7 @@ pub mod pq;
 pub mod report;
 pub mod score;
 
+pub use column::{Column, EvalSample};
 pub use depth::{DepthAccumulator, DepthConfig, DepthErrors};
 pub use evaluate::{evaluate, EvalOptions, EvalOutcome};
 pub use forecast::{ForecastMetrics, ForecastReport, HorizonReport, MetricsConfig};

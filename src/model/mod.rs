@@ -11,7 +11,6 @@ pub mod oracle;
 pub mod panoptic_decoder;
 pub mod pdcast;
 pub mod pose;
-pub mod registry;
 pub mod resnet;
 pub mod st_conv;
 pub mod stream;

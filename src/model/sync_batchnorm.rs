@@ -7,7 +7,7 @@
 //!
 //! A single process with the option on uses the same sums (no all-reduce), so a run on N ranks
 //! and one on 1 rank with the same global batch compute the same function.
-use crate::train::dist::ProcessGroup;
+use crate::dist::ProcessGroup;
 use std::cell::RefCell;
 use std::sync::Arc;
 use tch::{nn, nn::ModuleT, Tensor};

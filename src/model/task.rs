@@ -7,7 +7,6 @@
 //! offset L1 on the panoptic targets of t+Δ, and the optional supervised depth term. The total is
 //! `Σ_Δ w_Δ · (λ_pr·L_pr + λ_sm·L_sm + λ_sem·L_sem + 10·L_center + 0.1·L_offset)`; the logged
 //! terms are the unweighted `Σ_Δ w_Δ · L` of each kind.
-use crate::config::Config;
 use crate::data::batch::Batch;
 use crate::data::labels::LabelSet;
 use crate::loss::{
@@ -184,8 +183,18 @@ pub struct ForecastTask {
     pub horizons: Vec<i64>,
     pub labels: LabelSet,
     pub pose_input: PoseInput,
-    /// post-processing of the training pictures
-    pub post: crate::config::PostProcessConfig,
+}
+
+/// What a [`ForecastTask`] is trained on, from the run config's `loss`, `data` and `model`
+/// sections (the composition root, `run.rs`, fills it).
+pub struct Objective {
+    pub loss: LossConfig,
+    /// `data.horizons`
+    pub horizons: Vec<i64>,
+    /// `data.label_set`
+    pub labels: LabelSet,
+    /// `model.pose_input`
+    pub pose_input: PoseInput,
 }
 
 /// A term accumulated over horizons.
@@ -206,28 +215,29 @@ impl Acc {
 }
 
 impl ForecastTask {
+    /// The task of `model` and `pose` in `vs`, trained on `objective`.
     pub fn new(
-        cfg: &Config,
+        objective: Objective,
         vs: nn::VarStore,
         model: Box<dyn Forecaster>,
         pose: PoseNet,
     ) -> Result<Self> {
-        let n = cfg.data.horizons.len();
-        if !cfg.loss.horizon_weights.is_empty() && cfg.loss.horizon_weights.len() != n {
+        let n = objective.horizons.len();
+        let weights = &objective.loss.horizon_weights;
+        if !weights.is_empty() && weights.len() != n {
             bail!(
                 "key `loss.horizon_weights`: {} weights for {n} horizons",
-                cfg.loss.horizon_weights.len()
+                weights.len()
             );
         }
         Ok(Self {
             vs,
             model,
             pose,
-            loss: cfg.loss.clone(),
-            horizons: cfg.data.horizons.clone(),
-            labels: cfg.data.label_set,
-            pose_input: cfg.model.pose_input,
-            post: cfg.postprocess,
+            loss: objective.loss,
+            horizons: objective.horizons,
+            labels: objective.labels,
+            pose_input: objective.pose_input,
         })
     }
 

@@ -3,7 +3,7 @@
 //! before every step, gradients summed over the ranks in flat buckets and divided by the world
 //! size (before clipping, so the clipped norm is the global one), per-step scalars averaged.
 //! Which rank writes what, and how the data is sharded, is in the trainer and the loader.
-use super::dist::ProcessGroup;
+use crate::dist::ProcessGroup;
 use anyhow::{bail, Result};
 use std::sync::Arc;
 use tch::{nn::VarStore, Kind, Tensor};

@@ -12,16 +12,21 @@ use crate::train::{StepOutput, Task};
 use anyhow::Result;
 use tch::nn;
 
+/// Depth as `pdcast eval` scores it by default: median-scaled unless depth is supervised.
+fn picture_depth(cfg: &Config) -> DepthConfig {
+    DepthConfig {
+        median_scaling: !cfg.loss.weights.supervised_depth_on(),
+        ..Default::default()
+    }
+}
+
 impl Task for ForecastTask {
     type Sample = Sample;
 
     /// PDC-Q (mean and per horizon), PQ and RMSE on the first `train.val_samples` of the val
     /// split, post-processed as `pdcast eval` does (median scaling unless depth is supervised).
     fn validate(&self, cfg: &Config) -> Result<Vec<(String, f64)>> {
-        let depth = DepthConfig {
-            median_scaling: !cfg.loss.weights.supervised_depth_on(),
-            ..Default::default()
-        };
+        let depth = picture_depth(cfg);
         let opts = EvalOptions {
             save: None,
             post: cfg.postprocess,
@@ -41,7 +46,13 @@ impl Task for ForecastTask {
         &self.vs
     }
 
-    fn step(&self, samples: Vec<Sample>, train: bool, want_pictures: bool) -> Result<StepOutput> {
+    fn step(
+        &self,
+        cfg: &Config,
+        samples: Vec<Sample>,
+        train: bool,
+        want_pictures: bool,
+    ) -> Result<StepOutput> {
         let batch = collate(&samples, self.vs.device())?;
         let (losses, out) = self.losses(&batch, train)?;
         let pictures = if want_pictures {
@@ -50,7 +61,8 @@ impl Task for ForecastTask {
                 &out,
                 self.labels,
                 self.model.depth_range(),
-                &self.post,
+                &cfg.postprocess,
+                &picture_depth(cfg),
             )?
         } else {
             vec![]

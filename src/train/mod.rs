@@ -1,7 +1,6 @@
 //! The training engine: optimisers, schedules, checkpoints, logging and the one training loop.
 pub mod checkpoint;
 pub mod ddp;
-pub mod dist;
 mod forecast;
 pub mod interrupt;
 pub mod log;

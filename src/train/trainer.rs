@@ -10,9 +10,9 @@ use crate::config::{Config, NonFinitePolicy};
 use crate::data::loader::{derive_seed, Dataset, EpochIter, Loader, LoaderState};
 use crate::data::pipeline::{loader_options, Role};
 use crate::device;
+use crate::dist::ProcessGroup;
 use crate::train::checkpoint::{self, TrainState};
 use crate::train::ddp::{check_same_gradients, Ddp};
-use crate::train::dist::ProcessGroup;
 use crate::train::interrupt;
 use crate::train::log::{MetricsFile, Picture, Progress, TensorBoard};
 use crate::train::optim::{freeze_prefixes, Optimizer};
@@ -37,9 +37,11 @@ pub trait Task {
     type Sample: Send + 'static;
     /// The store whose variables are trained and checkpointed.
     fn var_store(&self) -> &VarStore;
-    /// Collate the loader's samples, run the forward pass and the losses.
+    /// Collate the loader's samples, run the forward pass and the losses; the run's `cfg` says
+    /// how pictures are drawn.
     fn step(
         &self,
+        cfg: &Config,
         samples: Vec<Self::Sample>,
         train: bool,
         want_pictures: bool,
@@ -186,7 +188,7 @@ where
         acc.samples += batch.len() as u64;
         let out = device::autocast(dev, cfg.precision, || {
             crate::util::catch_panic("forward", || {
-                task.step(batch, true, want_pics && micro == 0)
+                task.step(cfg, batch, true, want_pics && micro == 0)
             })
         })?;
         let mut total = value(&out.losses.total);

@@ -3,23 +3,8 @@
 use super::text::{draw_text, line_height, text_width};
 use super::{depth_colormap_range, panoptic_colormap};
 use crate::data::labels::LabelSet;
+use crate::metrics::column::Column;
 use tch::{Device, Kind, Tensor};
-
-/// One horizon's column of the labelled forecast picture.
-pub struct Column {
-    /// Δ, the column heading is "t+Δ"
-    pub horizon: i64,
-    /// `[H, W]` i64 or float, class·1000 + instance (void 32000)
-    pub panoptic: Tensor,
-    /// `[1, H, W]` f32 metres (0 = none)
-    pub depth: Tensor,
-    /// `[3, H, W]` f32 in `[0, 1]`: the real frame t+Δ when known
-    pub gt_image: Option<Tensor>,
-    /// `[H, W]` same encoding as `panoptic`
-    pub gt_panoptic: Option<Tensor>,
-    /// `[1, H, W]` metres, 0 = none (sparse LiDAR is fine)
-    pub gt_depth: Option<Tensor>,
-}
 
 /// Text size in pixels of every label of the picture.
 pub const FONT_PX: f32 = 13.0;
@@ -54,16 +39,31 @@ enum Row {
 }
 
 impl Row {
-    fn label(self) -> &'static str {
+    /// The row's name; the depth row says whether its depth is median-scaled to the GT (as the
+    /// metrics score self-supervised depth) or drawn as predicted.
+    fn label(self, cols: &[Column]) -> &'static str {
         match self {
             Row::Frame => "frame t+Δ",
             Row::GtPanoptic => "GT panoptic",
             Row::Panoptic => "panoptic",
             Row::GtDepth => "GT depth",
-            Row::Depth => "depth",
+            Row::Depth => {
+                let scaled = cols.iter().filter(|c| c.median_scaled).count();
+                if scaled == 0 {
+                    DEPTH_UNSCALED
+                } else if scaled == cols.len() {
+                    DEPTH_SCALED
+                } else {
+                    DEPTH_SOME_SCALED
+                }
+            }
         }
     }
 }
+
+const DEPTH_UNSCALED: &str = "depth (unscaled)";
+const DEPTH_SCALED: &str = "depth (median-scaled)";
+const DEPTH_SOME_SCALED: &str = "depth (scaled with GT)";
 
 const INPUT_LABEL: &str = "input";
 const BAR_LABEL: &str = "depth (m)";
@@ -126,8 +126,9 @@ fn tick_text(d: f64) -> String {
     }
 }
 
-/// The colour bar of [`display_range`]`(depth_range_m)`, `width` pixels wide. Ticks whose
-/// numbers would collide with the previous one's are left out.
+/// The colour bar of [`display_range`]`(depth_range_m)`, `width` pixels wide. A tick's number
+/// is centred on it but kept within the bar ([`tick_text_x`]); ticks whose numbers would come
+/// closer than 6 px to the previous one's are left out.
 pub fn depth_bar(width: i64, depth_range_m: (f64, f64)) -> DepthBar {
     let (near, far) = display_range(depth_range_m);
     let width = width.max(2);
@@ -145,11 +146,12 @@ pub fn depth_bar(width: i64, depth_range_m: (f64, f64)) -> DepthBar {
         .filter(|&d| d >= near * 0.999 && d <= far * 1.001)
     {
         let x = x_of(d).clamp(0, width - 1);
-        let half = text_width(&tick_text(d), FONT_PX) as i64 / 2;
-        if x - half < last_right + 6 {
+        let tw = text_width(&tick_text(d), FONT_PX) as i64;
+        let left = tick_text_x(x, tw, width);
+        if left < last_right + 6 {
             continue;
         }
-        last_right = x + half;
+        last_right = left + tw;
         depth[x as usize] = d as f32;
         ticks.push((d, x));
     }
@@ -163,6 +165,12 @@ pub fn depth_bar(width: i64, depth_range_m: (f64, f64)) -> DepthBar {
         image: row.expand([3, BAR_HEIGHT, width], false).contiguous(),
         ticks,
     }
+}
+
+/// Left edge of a tick number `tw` px wide: centred on the tick at `x`, moved inwards where it
+/// would overhang either end of a bar `width` px wide.
+fn tick_text_x(x: i64, tw: i64, width: i64) -> i64 {
+    (x - tw / 2).clamp(0, (width - tw).max(0))
 }
 
 /// The last two dims of `t` (a 1-d tensor is one row).
@@ -389,7 +397,7 @@ pub fn labelled_grid_layout(
     // horizontal layout: a label column, then the cells
     let label_w = rows
         .iter()
-        .map(|r| r.label())
+        .map(|r| r.label(cols))
         .chain([INPUT_LABEL, BAR_LABEL])
         .map(|t| text_width(t, FONT_PX) as i64)
         .max()
@@ -467,7 +475,7 @@ pub fn labelled_grid_layout(
         let top = hy + lh + 2;
         for (r, row) in rows.iter().enumerate() {
             let ry = top + r as i64 * (ch + GAP);
-            draw_text(&canvas, row.label(), MARGIN, ry + text_dy, FONT_PX, FG);
+            draw_text(&canvas, row.label(cols), MARGIN, ry + text_dy, FONT_PX, FG);
         }
         for (i, c) in cols.iter().enumerate() {
             let cx = cell_x(i);
@@ -504,11 +512,14 @@ pub fn labelled_grid_layout(
     );
     for &(d, x) in &bar.ticks {
         fill(&canvas, FG, x0 + x, bar_y + BAR_HEIGHT, TICK, 1);
-        draw_centred(
+        let text = tick_text(d);
+        let tx = tick_text_x(x, text_width(&text, FONT_PX) as i64, bar_w);
+        draw_text(
             &canvas,
-            &tick_text(d),
-            x0 + x,
+            &text,
+            x0 + tx,
             bar_y + BAR_HEIGHT + TICK,
+            FONT_PX,
             FG,
         );
     }
@@ -602,6 +613,7 @@ mod tests {
                     gt_image: gt.then_some(img),
                     gt_panoptic: (gt && h != 5).then(|| scene(2 * h + 1).1),
                     gt_depth: gt.then(|| &d * sparse),
+                    median_scaled: false,
                 }
             })
             .collect()
@@ -670,6 +682,7 @@ mod tests {
             gt_image: None,
             gt_panoptic: None,
             gt_depth: None,
+            median_scaled: false,
         };
         let (_, lt) = labelled_grid_layout(&[], &[tall], LabelSet::Codeps14, range);
         assert_eq!(lt.cell, (128, 40));
@@ -722,6 +735,28 @@ mod tests {
                 let got = bar.image.narrow(2, x, 1).narrow(1, 0, 1);
                 assert!(got.equal(&want), "{range:?}: tick {d} m at x {x}");
             }
+        }
+        // no two tick numbers overlap, none overhangs the bar (80 m beside the 100 m end)
+        for width in [320, 640, 1151, 1536] {
+            let bar = depth_bar(width, (0.1, 100.0));
+            let spans: Vec<(i64, i64)> = bar
+                .ticks
+                .iter()
+                .map(|&(d, x)| {
+                    let tw = text_width(&tick_text(d), FONT_PX) as i64;
+                    let l = tick_text_x(x, tw, width);
+                    (l, l + tw)
+                })
+                .collect();
+            assert!(
+                spans.iter().all(|&(l, r)| l >= 0 && r <= width),
+                "{spans:?}"
+            );
+            assert!(
+                spans.windows(2).all(|w| w[1].0 >= w[0].1 + 6),
+                "{width}: {spans:?}"
+            );
+            assert!(bar.ticks.iter().any(|t| t.0 == 80.0), "{:?}", bar.ticks);
         }
         let bar = depth_bar(640, (0.1, 100.0));
         let ticks: Vec<f64> = bar.ticks.iter().map(|t| t.0).collect();

@@ -7,14 +7,16 @@ mod anim;
 mod labelled;
 pub mod text;
 
+pub use crate::metrics::column::Column;
 pub use anim::write_gif;
 pub use labelled::{
-    depth_bar, display_range, labelled_grid, labelled_grid_layout, Column, DepthBar, Layout,
+    depth_bar, display_range, labelled_grid, labelled_grid_layout, DepthBar, Layout,
 };
 
 use crate::config::PostProcessConfig;
 use crate::data::batch::Batch;
 use crate::data::labels::LabelSet;
+use crate::metrics::depth::DepthConfig;
 use crate::metrics::postprocess::panoptic_fusion;
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::task::HorizonOutputs;
@@ -156,13 +158,15 @@ pub fn panoptic_colormap(panoptic: &Tensor, labels: LabelSet) -> Tensor {
 /// TensorBoard pictures of a training batch: the [`labelled_grid`] of its first sample, the
 /// un-jittered past frames on top, per horizon the target frame, the GT panoptic map (when the
 /// dataset has panoptic labels), the post-processed panoptic forecast (Panoptic-DeepLab fusion
-/// with `post`), the GT depth and the forecast depth; the colour bar spans `depth_range`.
+/// with `post`), the GT depth and the forecast depth (median-scaled to the GT when `depth` says
+/// so, as the metrics score it); the colour bar spans `depth_range`.
 pub fn training_pictures(
     batch: &Batch,
     out: &BTreeMap<i64, HorizonOutputs>,
     labels: LabelSet,
     depth_range: (f64, f64),
     post: &PostProcessConfig,
+    depth: &DepthConfig,
 ) -> Result<Vec<Picture>> {
     let _g = tch::no_grad_guard();
     let clean = batch.clean().get(0); // [F, 3, H, W]
@@ -180,19 +184,14 @@ pub fn training_pictures(
             )
             .panoptic
             .get(0);
-            let depth = disp_to_depth(&one(&o.disp[0]), depth_range.0, depth_range.1)
+            let pred = disp_to_depth(&one(&o.disp[0]), depth_range.0, depth_range.1)
                 .1
                 .get(0);
             // the GT panoptic of a target is class·1000 + instance already (data/targets.rs)
-            let target = batch.targets.iter().position(|t| t.horizon == d);
-            let tg = target.map(|k| &batch.targets[k]);
-            Column {
-                horizon: d,
-                panoptic,
-                depth,
-                gt_image: target.map(|k| batch.target_image(k).get(0)),
-                gt_panoptic: tg.and_then(|t| t.panoptic.as_ref().map(|p| p.panoptic.get(0))),
-                gt_depth: tg.map(|t| t.depth.get(0)),
+            let col = Column::new(d, panoptic, pred);
+            match batch.targets.iter().position(|t| t.horizon == d) {
+                Some(k) => col.with_gt(batch, k).median_scaled(depth),
+                None => col,
             }
         })
         .collect();

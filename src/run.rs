@@ -1,5 +1,7 @@
-//! Model registry: from `model.name` to the task the engine trains. The only place that
-//! matches on a model's name (the trainer never does).
+//! The composition root: from a run config to the task the engine trains (`model.name` → network,
+//! PoseNet, objective, `model.init` weights), to a task restored from a checkpoint, and to a
+//! training run. The only place that matches on a model's name; it sits above `model/`, `train/`
+//! and `data/`, which import nothing from it (docs/architecture.md).
 use crate::config::Config;
 use crate::data::pipeline::{build_shared, Role};
 use crate::device;
@@ -9,7 +11,7 @@ use crate::model::depth_ps_plus::DepthPsPlus;
 use crate::model::oracle::Oracle;
 use crate::model::pdcast::Pdcast;
 use crate::model::pose::PoseNet;
-use crate::model::task::{ForecastTask, Forecaster};
+use crate::model::task::{ForecastTask, Forecaster, Objective};
 use crate::train::checkpoint;
 use crate::train::trainer::{train as run_training, TrainOptions, TrainSummary};
 use crate::weights::load_strict_prefixed;
@@ -107,7 +109,13 @@ pub fn build_task_on(cfg: &Config, cuda_index: usize) -> Result<ForecastTask> {
     apply_init(cfg, &mut vs)?;
     crate::train::optim::freeze_prefixes(&vs, &frozen)
         .context("key `model.depth_ps_plus.train`")?;
-    ForecastTask::new(cfg, vs, model, pose)
+    let objective = Objective {
+        loss: cfg.loss.clone(),
+        horizons: cfg.data.horizons.clone(),
+        labels: cfg.data.label_set,
+        pose_input: cfg.model.pose_input,
+    };
+    ForecastTask::new(objective, vs, model, pose)
 }
 
 /// A trained task from a checkpoint: its saved config (with `overrides`), weights restored.
