@@ -12,8 +12,8 @@
 use pdcast::config::Config;
 use pdcast::metrics::depth::DepthConfig;
 use pdcast::metrics::evaluate::{evaluate, EvalOptions};
-use pdcast::model::registry::build_task;
 use pdcast::model::stream::FrameRing;
+use pdcast::run::build_task;
 use std::time::Instant;
 use tch::{Kind, Tensor};
 

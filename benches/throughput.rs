@@ -11,7 +11,7 @@ mod parts;
 use pdcast::config::Config;
 use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
-use pdcast::model::registry::build_task;
+use pdcast::run::build_task;
 use pdcast::train::optim::Optimizer;
 use tch::{Device, Kind, Tensor};
 
