@@ -6,6 +6,7 @@
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#include <cstdlib>
 #ifdef PDCAST_NCCL
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
@@ -116,6 +117,13 @@ int pdc_dist_init(const char* addr, uint16_t port, int rank, int world, int64_t 
         c10::make_intrusive<c10d::PrefixStore>("gloo", g->store), rank, world, gopts);
 #ifdef PDCAST_NCCL
     if (want_nccl) {
+      // A failed or timed-out NCCL collective must come back as an exception from wait() (the
+      // Rust side turns it into the same `error:` as under Gloo), not as an abort by the
+      // watchdog thread: blocking wait makes wait() throw on timeout, and async error handling
+      // 2 (CleanUpOnly) aborts the communicators without killing the process, so the group's
+      // destructor cannot hang on a dead peer. A user's own settings of either variable win.
+      setenv("TORCH_NCCL_BLOCKING_WAIT", "1", 0);
+      setenv("TORCH_NCCL_ASYNC_ERROR_HANDLING", "2", 0);
       auto nopts = c10d::ProcessGroupNCCL::Options::create();
       nopts->timeout = g->timeout;
       g->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(

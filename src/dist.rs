@@ -179,6 +179,8 @@ pub struct ProcessGroup {
     pub timeout: Duration,
     /// whether the store lives in rank 0 (it dies with it) rather than in torchrun's agent
     pub store_on_rank0: bool,
+    /// a collective failed ([`ProcessGroup::explain_failure`]): the group is left undestroyed
+    failed: std::sync::atomic::AtomicBool,
 }
 
 // The shim's group is used from one thread at a time (the trainer's); c10d's backends are
@@ -229,6 +231,7 @@ impl ProcessGroup {
             local_rank: env.local_rank,
             timeout,
             store_on_rank0: !env.agent_store,
+            failed: Default::default(),
         })
     }
 
@@ -296,6 +299,8 @@ impl ProcessGroup {
     /// ranks that do not post died or hang. When the store itself is unreachable, the rank that
     /// hosts it (rank 0) is the one gone.
     pub fn explain_failure(&self, step: u64, err: anyhow::Error) -> anyhow::Error {
+        self.failed
+            .store(true, std::sync::atomic::Ordering::Relaxed);
         let me = self.rank;
         let key = |r: usize| format!("failed/{step}/{r}");
         let timeout = self.timeout.as_secs_f64();
@@ -339,8 +344,12 @@ impl std::fmt::Debug for ProcessGroup {
 }
 
 impl Drop for ProcessGroup {
+    /// A group whose collective failed is not destroyed: a backend's destructor may wait for
+    /// the dead peer (NCCL's communicator teardown does); the process is ending with its error.
     fn drop(&mut self) {
-        unsafe { pdc_dist_free(self.ptr) }
+        if !self.failed.load(std::sync::atomic::Ordering::Relaxed) {
+            unsafe { pdc_dist_free(self.ptr) }
+        }
     }
 }
 

@@ -7,6 +7,10 @@ use std::collections::HashMap;
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
+/// The `format` metadata of a checkpoint (`train/checkpoint.rs`); outputs are never written
+/// over a file that carries it (`util::check_output_file`).
+pub const CHECKPOINT_FORMAT: &str = "pdcast-checkpoint-1";
+
 /// A tensor's bytes on the host, ready for safetensors.
 pub struct HostTensor {
     dtype: Dtype,

@@ -32,7 +32,7 @@ pub fn catch_panic<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
 pub fn is_checkpoint(path: &Path) -> bool {
     path.is_file()
         && crate::tensor_io::read_metadata(path).is_ok_and(|m| {
-            m.get("format").map(String::as_str) == Some(crate::train::checkpoint::FORMAT)
+            m.get("format").map(String::as_str) == Some(crate::tensor_io::CHECKPOINT_FORMAT)
         })
 }
 
@@ -52,7 +52,7 @@ pub fn refuse_checkpoint(path: &Path) -> Result<()> {
         bail!(
             "{}: refusing to write over a training checkpoint ({}); choose another output path",
             path.display(),
-            crate::train::checkpoint::FORMAT
+            crate::tensor_io::CHECKPOINT_FORMAT
         );
     }
     Ok(())
@@ -188,7 +188,7 @@ mod tests {
         let ck = dir.join("weights.bin");
         let meta = std::collections::HashMap::from([(
             "format".to_string(),
-            crate::train::checkpoint::FORMAT.to_string(),
+            crate::tensor_io::CHECKPOINT_FORMAT.to_string(),
         )]);
         let t = tch::Tensor::zeros([1], tch::kind::FLOAT_CPU);
         crate::tensor_io::write_checkpoint(&ck, &[("model.x".into(), t)], meta).unwrap();

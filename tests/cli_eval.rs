@@ -414,6 +414,20 @@ fn eval_and_predict_on_a_smoke_checkpoint() {
         );
     }
 
+    // predict --set: the feed config's horizons overridden, only those are written
+    let only = d.join("pred-set");
+    let mut args_set = args.clone();
+    args_set[at] = only.to_str().unwrap();
+    args_set.splice(1..1, ["--set", "data.horizons=[3]"]);
+    let o = pdcast(&args_set);
+    assert!(o.status.success(), "predict --set: {}", stderr(&o));
+    assert!(only.join("t+3/0000000013_depth.png").is_file());
+    assert!(!only.join("t+1").exists() && !only.join("t+0").exists());
+    assert_eq!(
+        std::fs::read(pout.join("t+3/0000000013_panoptic.png")).unwrap(),
+        std::fs::read(only.join("t+3/0000000013_panoptic.png")).unwrap()
+    );
+
     // predict input errors
     let mut bad = fr.clone();
     let missing = d.join("nope.png");

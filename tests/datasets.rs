@@ -239,6 +239,8 @@ fn cityscapes_dvps_panoptic_encoding_depth_and_intrinsics() {
         assert_eq!(p.panoptic[30 * DW + 2], 0);
         assert_eq!(t.depth[5 * DW + 7], (256.0 * 17.0 + 5.0) / 256.0);
         assert_eq!(t.depth[DW + 7], 0.0);
+        // no 80 m cap (ViP-DeepLab `eval_dvpq.py` masks depth > 0 only)
+        assert_eq!(t.depth[DH * DW - 1], 200.0);
     }
     let cd = build_dataset(
         &DataConfig {

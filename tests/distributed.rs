@@ -356,3 +356,72 @@ fn a_dead_or_hanging_rank_stops_the_other_with_an_error_naming_it() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The ranks of one job that were started differently stop before the first step, every one
+/// with an `error:` that names the ranks and what differs: 3 ranks training 3 different sets
+/// of parameters (of 3 different sizes, whose mean is the middle one: a count-only check
+/// passed them), and 2 ranks resumed from checkpoints of different steps.
+#[test]
+fn ranks_that_disagree_stop_before_the_first_step() {
+    let dir = tmpdir("dist-agree");
+    let data = smoke_data();
+    let run_all = |world: usize, args: &[Vec<String>]| -> Vec<(Option<i32>, String)> {
+        let port = free_port();
+        let kids: Vec<Child> = (0..world)
+            .map(|r| spawn_rank(r, world, port, &args[r]))
+            .collect();
+        kids.into_iter()
+            .map(|c| {
+                let o = c.wait_with_output().unwrap();
+                (o.status.code(), text(&o))
+            })
+            .collect()
+    };
+    // rank 1 also trains PoseNet, rank 2 also freezes the patch embedding
+    let freeze = ["[pose]", "[]", "[pose,encoder.patch_embed]"];
+    let args: Vec<Vec<String>> = freeze
+        .iter()
+        .map(|f| {
+            let mut s = sets(&data, 1, 2);
+            s.push(format!("train.freeze={f}"));
+            train_args(&dir.join("freeze"), &s, &[])
+        })
+        .collect();
+    for (r, (code, log)) in run_all(3, &args).into_iter().enumerate() {
+        assert_eq!(code, Some(2), "rank {r}: {log}");
+        assert!(
+            log.contains("error:")
+                && log.contains("disagree before the first step")
+                && log.contains("trainable parameters")
+                && log.contains("not on rank 0, 2")
+                && log.contains("`encoder.patch_embed"),
+            "rank {r}: {log}"
+        );
+        assert!(!log.contains("step 1/"), "rank {r} trained: {log}");
+    }
+    // checkpoints of steps 1 and 2, then rank 0 resumes step 2 and rank 1 step 1
+    let base = dir.join("base");
+    let mut s = sets(&data, 2, 2);
+    s.push("train.checkpoint_every=1".into());
+    ok(pdcast(
+        &train_args(&base, &s, &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    ));
+    let resumed: Vec<Vec<String>> = [2u64, 1]
+        .iter()
+        .map(|&k| {
+            let c = ckpt(&base, k).display().to_string();
+            train_args(&dir.join("resumed"), &sets(&data, 1, 4), &["--resume", &c])
+        })
+        .collect();
+    for (r, (code, log)) in run_all(2, &resumed).into_iter().enumerate() {
+        assert_eq!(code, Some(2), "rank {r}: {log}");
+        assert!(
+            log.contains("resumed step: rank 0 2, rank 1 1") && log.contains("optimiser state"),
+            "rank {r}: {log}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -104,10 +104,13 @@ pub(crate) fn check_same_size(
     Ok(())
 }
 
-/// Writes the PNG pair of every horizon (below) and returns the picture's columns.
+/// Writes the PNG pair of every horizon (below) and returns the picture's columns. Folders
+/// and columns count video frames ahead: horizon Δ of a model that steps `frames_per_step`
+/// video frames (`data.frame_stride`) is `t+{Δ·frames_per_step}`.
 pub(crate) fn write_horizons(
     out: &Path,
     horizons: &[i64],
+    frames_per_step: i64,
     stem: &str,
     fc: &BTreeMap<i64, Forecast>,
     native: (usize, usize),
@@ -119,7 +122,7 @@ pub(crate) fn write_horizons(
             let f = fc
                 .get(&h)
                 .with_context(|| format!("the model gave no output for horizon {h}"))?;
-            write_horizon(out, h, stem, f, native, labels)
+            write_horizon(out, h * frames_per_step, stem, f, native, labels)
         })
         .collect()
 }
@@ -158,4 +161,14 @@ pub(crate) fn stem_of(path: &Path) -> String {
     path.file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "frame".into())
+}
+
+/// The frame name a dataset's samples use for an image file: its stem without the Cityscapes
+/// (and Cityscapes-DVPS) image suffix `_leftImg8bit`.
+pub(crate) fn frame_name(path: &Path) -> String {
+    let stem = stem_of(path);
+    match stem.strip_suffix("_leftImg8bit") {
+        Some(s) if !s.is_empty() => s.to_string(),
+        _ => stem,
+    }
 }

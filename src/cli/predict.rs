@@ -11,7 +11,7 @@ use super::forecast_io::{
 use crate::metrics::evaluate::forecast;
 use crate::metrics::score::{encode_rgb8, DEPTH_SUFFIX, PANOPTIC_SUFFIX};
 use crate::util::atomic_write;
-use crate::viz::labelled_grid;
+use crate::viz::labelled_grid_every;
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 use tch::Tensor;
@@ -20,8 +20,10 @@ use tch::Tensor;
 pub struct PredictArgs {
     #[command(flatten)]
     pub run: ForecastRunArgs,
-    /// the past frames t−(k−1) .. t, oldest first, k = the model's `data.past_frames` (PNG or
-    /// JPEG, all the same size); when more are given than the model reads, the newest are used
+    /// the past frames t−(k−1)s .. t, oldest first, k = the model's `data.past_frames`, s video
+    /// frames apart (s = the config's `data.frame_stride`, 1 but for Cityscapes' 3; outputs are
+    /// then named t+Δ·s) (PNG or JPEG, all the same size); when more are given than the model
+    /// reads, the newest are used
     #[arg(long, num_args = 1.., required = true)]
     pub frames: Vec<PathBuf>,
 }
@@ -54,8 +56,9 @@ pub fn run(args: &PredictArgs) -> Result<()> {
     let labels = cfg.data.label_set;
     let out = forecast(task.model.as_ref(), &images, &horizons, labels, &post);
     let stem = stem_of(&used[t - 1]);
-    let cols = write_horizons(&args.run.out, &horizons, &stem, &out, native, labels)?;
-    let grid = labelled_grid(&frames, &cols, labels, task.model.depth_range());
+    let every = feed.data.frame_stride.max(1) as i64;
+    let cols = write_horizons(&args.run.out, &horizons, every, &stem, &out, native, labels)?;
+    let grid = labelled_grid_every(&frames, every, &cols, labels, task.model.depth_range());
     let pic = crate::viz::to_picture("grid", &grid)?;
     let grid_path = args.run.out.join("grid.png");
     atomic_write(&grid_path, &encode_rgb8(pic.height, pic.width, &pic.rgb)?)?;

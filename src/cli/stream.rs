@@ -1,16 +1,19 @@
 //! `pdcast stream --config CFG --checkpoint CKPT --frames DIR|FILES… --out DIR`: forecast over a
 //! video, frame by frame. Every new frame is encoded once; the encoder features of the last k
 //! frames wait in a ring buffer (`model::stream::FrameRing`), and only the temporal module, the
-//! forecaster and the decoders run per step. From the k-th frame on, each step writes
-//! `DIR/t+Δ/<stem>_{panoptic,depth}.png` for every horizon (`<stem>` = the newest frame's file
-//! stem, as `predict` names them; docs/formats.md) and one labelled picture
+//! forecaster and the decoders run per step. A model of `data.frame_stride` s (Cityscapes: 3)
+//! reads every s-th frame: one ring per phase, so from frame (k−1)·s on every frame ends a
+//! window of frames s apart. Each step writes `DIR/t+Δs/<stem>_{panoptic,depth}.png` for every
+//! horizon Δ (named in video frames ahead; `<stem>` = the newest frame's file stem, as
+//! `predict` names them; docs/formats.md) and one labelled picture
 //! (`viz::labelled_grid`); the pictures of all steps become `DIR/stream.gif`.
 //!
 //! When the frames lie in the tree of the config's dataset (either of its splits) and the
 //! dataset has the window as a sample, the picture shows the real frame t+Δ, its GT panoptic
 //! map and its GT depth next to the forecast of that frame.
 use super::forecast_io::{
-    check_same_size, load_forecaster, read_feed_frame, stem_of, write_horizons, ForecastRunArgs,
+    check_same_size, frame_name, load_forecaster, read_feed_frame, stem_of, write_horizons,
+    ForecastRunArgs,
 };
 use crate::config::Config;
 use crate::data::batch::{collate, Batch};
@@ -20,7 +23,7 @@ use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::postprocess;
 use crate::model::stream::FrameRing;
 use crate::train::log::Picture;
-use crate::viz::{labelled_grid, to_picture, write_gif, Column};
+use crate::viz::{labelled_grid_every, to_picture, write_gif, Column};
 use anyhow::{bail, Context, Result};
 use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -72,8 +75,9 @@ fn frame_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 /// The samples of the config's dataset (both splits, unaugmented), found by frame file: a
 /// sample named `<dataset>/<dir>…/<frame>` is the window whose newest frame is a file with stem
-/// `<frame>` under folders that include every `<dir>` (the readers' names, e.g.
-/// `kitti360/<sequence>/<frame>`).
+/// `<frame>` (Cityscapes' `_leftImg8bit` suffix dropped, [`frame_name`]) under folders that
+/// include every `<dir>` (the readers' names, e.g. `kitti360/<sequence>/<frame>`,
+/// `cityscapes/<city>_<seq>_<frame>`).
 struct GtIndex {
     sets: Vec<PdDataset>,
     /// frame stem -> (set, sample, the name's folders)
@@ -116,7 +120,7 @@ impl GtIndex {
             .components()
             .map(|c| c.as_os_str().to_string_lossy().into_owned())
             .collect();
-        let Some(cands) = self.by_stem.get(&stem_of(path)) else {
+        let Some(cands) = self.by_stem.get(&frame_name(path)) else {
             return Ok(None);
         };
         let Some(&(si, i, _)) = cands
@@ -134,16 +138,21 @@ impl GtIndex {
     }
 }
 
-/// The GT cells of `cols` from the dataset's sample of the window, the depth drawn as `depth`
-/// scores it (median-scaled for a self-supervised model).
-fn add_gt(cols: Vec<Column>, b: &Batch, depth: &DepthConfig) -> Vec<Column> {
+/// The GT cells of `cols` (horizons in video frames, `every` per model step) from the
+/// dataset's sample of the window, the depth drawn as `depth` scores it (median-scaled for a
+/// self-supervised model).
+fn add_gt(cols: Vec<Column>, b: &Batch, every: i64, depth: &DepthConfig) -> Vec<Column> {
     cols.into_iter()
-        .map(
-            |c| match b.targets.iter().position(|t| t.horizon == c.horizon) {
+        .map(|c| {
+            match b
+                .targets
+                .iter()
+                .position(|t| t.horizon * every == c.horizon)
+            {
                 Some(k) => c.with_gt(b, k).median_scaled(depth).to_cpu(),
                 None => c,
-            },
-        )
+            }
+        })
         .collect()
 }
 
@@ -182,8 +191,13 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     };
     let model = task.model.as_ref();
     let dev = task.vs.device();
-    let mut ring = FrameRing::new(k);
-    let mut inputs: VecDeque<Tensor> = VecDeque::with_capacity(k + 1);
+    // a model of `data.frame_stride` s reads every s-th video frame: one ring per phase
+    // (frame index mod s), so each frame is encoded once and every frame from the
+    // ((k−1)·s)-th on ends a window
+    let every = feed.data.frame_stride.max(1);
+    let mut rings: Vec<FrameRing> = (0..every).map(|_| FrameRing::new(k)).collect();
+    let mut windows: Vec<VecDeque<Tensor>> =
+        (0..every).map(|_| VecDeque::with_capacity(k + 1)).collect();
     let mut pictures = vec![];
     let (mut native, mut with_gt) = ((0, 0), 0usize);
     // seconds spent encoding new frames, forecasting + post-processing, writing outputs
@@ -196,6 +210,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         }
         check_same_size(path, size, (&files[0], native))?;
         let ts = Instant::now();
+        let (ring, inputs) = (&mut rings[i % every], &mut windows[i % every]);
         ring.push(model.encode_frames(&img.unsqueeze(0).to_device(dev), false));
         t_enc += ts.elapsed().as_secs_f64();
         inputs.push_back(img);
@@ -210,13 +225,15 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         let tw = Instant::now();
         t_fc += (tw - ts).as_secs_f64();
         let stem = stem_of(path);
-        let mut cols = write_horizons(&args.run.out, &horizons, &stem, &out, native, labels)?;
+        let steps = every as i64;
+        let mut cols =
+            write_horizons(&args.run.out, &horizons, steps, &stem, &out, native, labels)?;
         if let Some(b) = gt.as_ref().map(|g| g.sample(path)).transpose()?.flatten() {
-            cols = add_gt(cols, &b, &depth_cfg);
+            cols = add_gt(cols, &b, steps, &depth_cfg);
             with_gt += 1;
         }
         let frames: Vec<Tensor> = inputs.iter().map(Tensor::shallow_clone).collect();
-        let grid = labelled_grid(&frames, &cols, labels, model.depth_range());
+        let grid = labelled_grid_every(&frames, steps, &cols, labels, model.depth_range());
         pictures.push(to_picture(&stem, &grid)?);
         t_out += tw.elapsed().as_secs_f64();
     }

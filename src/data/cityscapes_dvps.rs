@@ -334,13 +334,10 @@ impl Reader for CityscapesDvps {
             let p = self.path(si, t + h, SUFFIX_DEPTH)?;
             let d = read_gray16(&p)?;
             self.check_size(&p, d.height, d.width)?;
-            let max = self.opts.max_depth as f32;
-            let metres: Vec<f32> = d
-                .data
-                .iter()
-                .map(|&v| v as f32 / 256.0)
-                .map(|m| if m < max { m } else { 0.0 })
-                .collect();
+            // every depth > 0 is GT, with no cap, as ViP-DeepLab's `eval_dvpq.py` masks it
+            // (`data.max_depth` is the LiDAR readers' cap; the depth metrics apply eval's own
+            // `--max-depth`, docs/metrics.md)
+            let metres: Vec<f32> = d.data.iter().map(|&v| v as f32 / 256.0).collect();
             depth.push(resize_nearest(&metres, self.native, feed));
         }
         Ok(Clip {

@@ -15,7 +15,16 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
 use super::smoothness::smoothness_grouped;
-use crate::model::depth_decoder::disp_to_depth;
+
+/// Monodepth2 `disp_to_depth`: `scaled = 1/max + (1/min − 1/max)·disp`, `depth = 1/scaled`.
+/// Returns `(scaled_disp, depth)`, same shape as `disp`.
+pub fn disp_to_depth(disp: &Tensor, min_depth: f64, max_depth: f64) -> (Tensor, Tensor) {
+    let min_disp = 1.0 / max_depth;
+    let max_disp = 1.0 / min_depth;
+    let scaled = disp * (max_disp - min_disp) + min_disp;
+    let depth = scaled.reciprocal();
+    (scaled, depth)
+}
 
 /// SSIM constants C1 = 0.01², C2 = 0.03² (Monodepth2 `SSIM`).
 const C1: f64 = 0.01 * 0.01;

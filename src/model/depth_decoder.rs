@@ -200,15 +200,8 @@ impl DepthDecoder {
     }
 }
 
-/// Monodepth2 `disp_to_depth`: `scaled = 1/max + (1/min − 1/max)·disp`, `depth = 1/scaled`.
-/// Returns `(scaled_disp, depth)`, same shape as `disp`.
-pub fn disp_to_depth(disp: &Tensor, min_depth: f64, max_depth: f64) -> (Tensor, Tensor) {
-    let min_disp = 1.0 / max_depth;
-    let max_disp = 1.0 / min_depth;
-    let scaled = disp * (max_disp - min_disp) + min_disp;
-    let depth = scaled.reciprocal();
-    (scaled, depth)
-}
+/// Monodepth2 `disp_to_depth`, with the photometric loss that needs it (`loss/photometric.rs`).
+pub use crate::loss::photometric::disp_to_depth;
 
 #[cfg(test)]
 mod tests {

@@ -7,10 +7,14 @@
 //!
 //! A single process with the option on uses the same sums (no all-reduce), so a run on N ranks
 //! and one on 1 rank with the same global batch compute the same function.
+//!
+//! Whatever the input dtype (bf16 under `precision: bf16`), the sums, the count, the mean and the
+//! variance are fp32, and the variance is clamped at 0 (E[x²] − E[x]² can round below it), as
+//! PyTorch's SyncBatchNorm keeps its statistics in fp32; the output has the input's dtype.
 use crate::dist::ProcessGroup;
 use std::cell::RefCell;
 use std::sync::Arc;
-use tch::{nn, nn::ModuleT, Tensor};
+use tch::{nn, nn::ModuleT, Kind, Tensor};
 
 const EPS: f64 = 1e-5;
 const MOMENTUM: f64 = 0.1;
@@ -72,15 +76,16 @@ impl BatchNorm {
     }
 
     /// Training-mode forward over the global batch; see the module doc.
-    fn forward_sync(&self, x: &Tensor, group: Option<&ProcessGroup>) -> Tensor {
+    fn forward_sync(&self, x_in: &Tensor, group: Option<&ProcessGroup>) -> Tensor {
+        let x = &x_in.to_kind(Kind::Float);
         let c = x.size()[1];
         let dims: Vec<i64> = (0..x.dim() as i64).filter(|&d| d != 1).collect();
         let count = (x.numel() as i64 / c) as f64;
         let local = Tensor::cat(
             &[
-                x.sum_dim_intlist(&dims[..], false, x.kind()),
-                (x * x).sum_dim_intlist(&dims[..], false, x.kind()),
-                Tensor::full([1], count, (x.kind(), x.device())),
+                x.sum_dim_intlist(&dims[..], false, Kind::Float),
+                (x * x).sum_dim_intlist(&dims[..], false, Kind::Float),
+                Tensor::full([1], count, (Kind::Float, x.device())),
             ],
             0,
         );
@@ -94,7 +99,7 @@ impl BatchNorm {
         };
         let n = total.get(2 * c).detach();
         let mean = total.narrow(0, 0, c) / &n;
-        let var = total.narrow(0, c, c) / &n - &mean * &mean;
+        let var = (total.narrow(0, c, c) / &n - &mean * &mean).clamp_min(0.0);
         tch::no_grad(|| {
             let unbiased = &var * (&n / (&n - 1.0).clamp_min(1.0));
             let bn = &self.bn;
@@ -120,10 +125,11 @@ impl BatchNorm {
             Some(w) => y * w.view(shape),
             None => y,
         };
-        match &self.bn.bs {
+        let y = match &self.bn.bs {
             Some(b) => y + b.view(shape),
             None => y,
-        }
+        };
+        y.to_kind(x_in.kind())
     }
 }
 
@@ -142,7 +148,54 @@ impl ModuleT for BatchNorm {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{Device, Kind};
+    use tch::Device;
+
+    /// bf16 input far from 0 (E[x²] ≫ Var x, where bf16 sums would cancel): the statistics are
+    /// the fp32 ones of the same values, the variance is never negative, the output is bf16 and
+    /// equals the fp32 normalisation up to bf16 rounding.
+    #[test]
+    fn bf16_input_gets_fp32_statistics() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let bn = BatchNorm::new_2d(vs.root() / "bn", 3);
+        tch::manual_seed(5);
+        let x = (Tensor::randn([4, 3, 6, 7], (Kind::Float, Device::Cpu)) * 4.0 + 300.0)
+            .to_kind(Kind::BFloat16);
+        // a constant channel: its variance is exactly 0, never below
+        let _ = x.narrow(1, 2, 1).fill_(300.0);
+        let xf = x.to_kind(Kind::Float);
+        let _g = enable(None);
+        let y = bn.forward_t(&x, true);
+        assert_eq!(y.kind(), Kind::BFloat16);
+        let mean = xf.mean_dim(&[0i64, 2, 3][..], false, Kind::Float);
+        let var = xf.var_dim(&[0i64, 2, 3][..], false, false); // biased, fp32
+        let n = (4 * 6 * 7) as f64;
+        let rm = bn.bn.running_mean.copy();
+        let rv = bn.bn.running_var.copy();
+        let want_rm = &mean * MOMENTUM;
+        let want_rv = (&var * (n / (n - 1.0))) * MOMENTUM + (1.0 - MOMENTUM);
+        let gap_m = (&rm - want_rm).abs().max().double_value(&[]);
+        let gap_v = (&rv - &want_rv).abs().max().double_value(&[]);
+        eprintln!("measured: sync_bn bf16 running mean {gap_m:.2e} var {gap_v:.2e}");
+        // fp32 E[x²] ≈ 9e4 carries ~1e-2 of rounding (ε·9e4), ×0.1 momentum; bf16 sums would be
+        // off by ~ε_bf16·9e4 ≈ 350, far beyond Var x ≈ 16
+        assert!(
+            gap_m < 1e-3 && gap_v < 1e-2,
+            "running mean {gap_m}, var {gap_v}"
+        );
+        assert!(
+            rv.double_value(&[2]) >= 1.0 - MOMENTUM,
+            "a constant channel's variance is >= 0"
+        );
+        let shape = [1i64, 3, 1, 1];
+        let want = (&xf - mean.view(shape)) * (var.view(shape) + EPS).rsqrt();
+        let gap = (y.to_kind(Kind::Float) - want)
+            .abs()
+            .max()
+            .double_value(&[]);
+        // bf16 keeps 8 bits: |y| ≲ 4 is rounded to within 2^-6
+        assert!(gap < 3e-2, "output vs fp32 normalisation: {gap}");
+        assert!(y.isfinite().all().int64_value(&[]) == 1);
+    }
 
     /// One process with the option on: the sum-based statistics give the output, the gradients
     /// and the running statistics of libtorch's own training-mode BatchNorm (2-D and 3-D).

@@ -18,7 +18,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use tch::{nn::VarStore, Tensor};
 
-pub const FORMAT: &str = "pdcast-checkpoint-1";
+pub use crate::tensor_io::CHECKPOINT_FORMAT as FORMAT;
 
 /// Everything besides tensors needed to continue a run exactly.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]

@@ -6,13 +6,7 @@ use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// An RGB picture for TensorBoard, row-major interleaved (HWC).
-pub struct Picture {
-    pub tag: String,
-    pub height: usize,
-    pub width: usize,
-    pub rgb: Vec<u8>,
-}
+pub use crate::viz::Picture;
 
 /// Appends one line per step to `metrics.jsonl`.
 pub struct MetricsFile {

@@ -12,67 +12,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use tch::{nn::VarStore, COptimizer, Kind, Tensor};
 
-/// `adam` (L2 weight decay added to the gradient) or `adamw` (decoupled decay).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum OptimKind {
-    #[default]
-    Adam,
-    Adamw,
-}
-
-/// A parameter group: every trainable variable whose name starts with `prefix`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
-pub struct ParamGroupConfig {
-    /// variable-name prefix, e.g. `encoder.`; the first matching group wins
-    pub prefix: String,
-    /// learning-rate multiplier of the group (e.g. 0.1 for a pretrained backbone)
-    pub lr_mult: f64,
-    /// weight decay of the group; none = the optimiser's
-    pub weight_decay: Option<f64>,
-}
-
-impl Default for ParamGroupConfig {
-    fn default() -> Self {
-        Self {
-            prefix: String::new(),
-            lr_mult: 1.0,
-            weight_decay: None,
-        }
-    }
-}
-
-/// The `optim:` section.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
-pub struct OptimConfig {
-    /// `adam` (the paper) or `adamw`
-    pub kind: OptimKind,
-    /// base learning rate; the paper trains PDCast with Adam at 1e-4
-    pub lr: f64,
-    /// Adam (beta1, beta2); PyTorch default (0.9, 0.999)
-    pub betas: [f64; 2],
-    /// Adam epsilon; PyTorch default 1e-8
-    pub eps: f64,
-    /// weight decay (L2 for adam, decoupled for adamw); default 0
-    pub weight_decay: f64,
-    /// parameter groups by name prefix (others use the base settings)
-    pub groups: Vec<ParamGroupConfig>,
-}
-
-impl Default for OptimConfig {
-    fn default() -> Self {
-        Self {
-            kind: OptimKind::Adam,
-            lr: 1e-4,
-            betas: [0.9, 0.999],
-            eps: 1e-8,
-            weight_decay: 0.0,
-            groups: vec![],
-        }
-    }
-}
+pub use crate::config::{OptimConfig, OptimKind, ParamGroupConfig};
 
 impl OptimConfig {
     pub fn validate(&self) -> Result<()> {
@@ -150,6 +90,26 @@ impl Optimizer {
             params,
             zeroer,
         })
+    }
+
+    /// The optimiser's state in one line: how many parameters have moments, and their step
+    /// counts (min..max, sum), what ranks compare before the first step.
+    pub fn state_summary(&self) -> String {
+        let steps: Vec<u64> = self
+            .params
+            .iter()
+            .filter(|p| p.exp_avg.is_some())
+            .map(|p| p.step)
+            .collect();
+        let (lo, hi) = (steps.iter().min(), steps.iter().max());
+        match (lo, hi) {
+            (Some(lo), Some(hi)) => format!(
+                "{} tensors with moments, steps {lo}..{hi} (sum {})",
+                steps.len(),
+                steps.iter().sum::<u64>()
+            ),
+            _ => "no moments yet".into(),
+        }
     }
 
     pub fn param_names(&self) -> Vec<&str> {

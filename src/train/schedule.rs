@@ -1,47 +1,8 @@
 //! Learning-rate schedules: a pure function of the optimiser step, so resuming needs no state
 //! beyond the step (saved in the checkpoint together with the schedule it was computed by).
 use anyhow::{bail, Result};
-use serde::{Deserialize, Serialize};
 
-/// `constant`, `poly` or `cosine`, each after an optional linear warm-up.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum ScheduleKind {
-    /// the base rate throughout (the paper: Adam at a fixed 1e-4)
-    #[default]
-    Constant,
-    /// (1 - progress)^power decay to `min_lr`
-    Poly,
-    /// half-cosine decay to `min_lr`
-    Cosine,
-}
-
-/// The `schedule:` section.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
-pub struct ScheduleConfig {
-    pub kind: ScheduleKind,
-    /// linear warm-up steps from `warmup_factor * lr` to `lr`; 0 = none
-    pub warmup_steps: u64,
-    /// starting fraction of the base rate during warm-up
-    pub warmup_factor: f64,
-    /// exponent of `poly` (Panoptic-DeepLab uses 0.9)
-    pub power: f64,
-    /// final learning rate of `poly`/`cosine`
-    pub min_lr: f64,
-}
-
-impl Default for ScheduleConfig {
-    fn default() -> Self {
-        Self {
-            kind: ScheduleKind::Constant,
-            warmup_steps: 0,
-            warmup_factor: 0.001,
-            power: 0.9,
-            min_lr: 0.0,
-        }
-    }
-}
+pub use crate::config::{ScheduleConfig, ScheduleKind};
 
 impl ScheduleConfig {
     pub fn validate(&self, total_steps: u64) -> Result<()> {

@@ -12,7 +12,7 @@ use crate::data::pipeline::{loader_options, Role};
 use crate::device;
 use crate::dist::ProcessGroup;
 use crate::train::checkpoint::{self, TrainState};
-use crate::train::ddp::{check_same_gradients, Ddp};
+use crate::train::ddp::{check_same_gradients, hash_parts, Ddp};
 use crate::train::interrupt;
 use crate::train::log::{MetricsFile, Picture, Progress, TensorBoard};
 use crate::train::optim::{freeze_prefixes, Optimizer};
@@ -347,7 +347,9 @@ where
     let mut opt = Optimizer::new(vs, &cfg.optim)?;
     let mut state = initial_state(cfg, vs, &mut opt, &opts.resume, run_dir, &config_yaml)?;
     if let Some(d) = &ddp {
-        // every rank starts from rank 0's weights and buffers (fresh or resumed)
+        // the same model, trainable set, resumed step, data position and optimiser state on
+        // every rank; then every rank starts from rank 0's weights and buffers
+        check_ranks_agree(d, vs, &opt, &state)?;
         d.broadcast_state(vs)
             .map_err(|e| d.pg.explain_failure(state.step, e))?;
     }
@@ -598,28 +600,67 @@ fn stop_signal(ddp: Option<&Ddp>, step: u64) -> Result<Option<i32>> {
 /// gradients are averaged over the ranks.
 fn reduce_step(d: &Ddp, opt: &Optimizer, mut acc: Accumulated) -> Result<Accumulated> {
     let finite = acc.loss.is_finite();
-    let defined = opt.params().filter(|p| p.grad().defined()).count();
-    let mut v = vec![
-        if finite { acc.loss } else { 0.0 },
-        finite as u8 as f64,
-        defined as f64,
-    ];
+    // which parameters hold gradients: their count and a hash of their names, each with its
+    // square, so that the sums tell whether every rank had the same (ddp::same_everywhere)
+    let with_grad: Vec<&str> = opt
+        .param_names()
+        .into_iter()
+        .zip(opt.params())
+        .filter(|(_, p)| p.grad().defined())
+        .map(|(n, _)| n)
+        .collect();
+    let [h0, h1, h2] = hash_parts(&with_grad.join("\n"));
+    let n = with_grad.len() as f64;
+    let mut v = vec![if finite { acc.loss } else { 0.0 }, finite as u8 as f64];
+    for x in [n, h0, h1, h2] {
+        v.extend([x, x * x]);
+    }
+    let k = v.len();
     v.extend(
         acc.terms
             .iter()
             .map(|(_, x)| if x.is_finite() { *x } else { 0.0 }),
     );
-    let m = d.mean_scalars(&v)?;
-    let all_finite = m[1] > 1.0 - 1e-9;
-    acc.loss = if all_finite { m[0] } else { f64::NAN };
-    for (slot, x) in acc.terms.iter_mut().zip(&m[3..]) {
-        slot.1 = *x;
+    let s = d.sum_scalars(&v)?;
+    let world = d.world() as f64;
+    let all_finite = s[1] > world - 1e-9;
+    acc.loss = if all_finite { s[0] / world } else { f64::NAN };
+    for (slot, x) in acc.terms.iter_mut().zip(&s[k..]) {
+        slot.1 = *x / world;
     }
     if all_finite {
-        check_same_gradients(defined, m[2])?;
+        let pairs: Vec<(f64, f64)> = s[2..k].chunks(2).map(|c| (c[0], c[1])).collect();
+        check_same_gradients(with_grad.len(), &pairs, d.world())?;
         d.average_gradients(opt.params())?;
     }
     Ok(acc)
+}
+
+/// What every rank must share before the first step, checked through the store
+/// ([`Ddp::check_agreement`]): the variables broadcast from rank 0 (names, shapes, dtypes: the
+/// buckets are cut by them), the trainable parameters, the step resumed from, the data order's
+/// position and the optimiser's state.
+fn check_ranks_agree(d: &Ddp, vs: &VarStore, opt: &Optimizer, state: &TrainState) -> Result<()> {
+    let mut vars: Vec<String> = vs
+        .variables()
+        .into_iter()
+        .map(|(n, t)| format!("{n} {:?} {:?}", t.size(), t.kind()))
+        .collect();
+    vars.sort();
+    let trainable = opt.param_names().join("\n");
+    d.check_agreement(
+        "before the first step",
+        &[
+            ("variables", vars.join("\n")),
+            ("trainable parameters", trainable),
+            ("resumed step", state.step.to_string()),
+            (
+                "data order position",
+                format!("epoch {} batch {}", state.loader.epoch, state.loader.batch),
+            ),
+            ("optimiser state", opt.state_summary()),
+        ],
+    )
 }
 
 /// A JSON number, or null for NaN/inf (JSON has no representation for them).

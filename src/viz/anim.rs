@@ -1,7 +1,7 @@
 //! Animated GIFs of pictures: a 256-colour palette per frame (NeuQuant, `color_quant`) and
 //! Floyd–Steinberg error diffusion onto it, so that smooth ramps (the depth colour bar, depth
 //! maps) do not band; encoded with `gif`.
-use crate::train::log::Picture;
+use super::Picture;
 use crate::util::atomic_write;
 use anyhow::{bail, ensure, Context, Result};
 use color_quant::NeuQuant;

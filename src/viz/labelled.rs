@@ -357,9 +357,31 @@ pub fn labelled_grid(
     labelled_grid_layout(inputs, cols, labels, depth_range_m).0
 }
 
+/// [`labelled_grid`] of inputs `frames_per_step` video frames apart: headed `t−3s` … `t`
+/// (`stream` of a `data.frame_stride` model; the columns' `horizon` is in video frames too).
+pub fn labelled_grid_every(
+    inputs: &[Tensor],
+    frames_per_step: i64,
+    cols: &[Column],
+    labels: LabelSet,
+    depth_range_m: (f64, f64),
+) -> Tensor {
+    grid(inputs, frames_per_step, cols, labels, depth_range_m).0
+}
+
 /// [`labelled_grid`] and where its parts lie ([`Layout`], for tests and callers that crop).
 pub fn labelled_grid_layout(
     inputs: &[Tensor],
+    cols: &[Column],
+    labels: LabelSet,
+    depth_range_m: (f64, f64),
+) -> (Tensor, Layout) {
+    grid(inputs, 1, cols, labels, depth_range_m)
+}
+
+fn grid(
+    inputs: &[Tensor],
+    frames_per_step: i64,
     cols: &[Column],
     labels: LabelSet,
     depth_range_m: (f64, f64),
@@ -453,7 +475,7 @@ pub fn labelled_grid_layout(
     if let Some(hy) = input_y {
         let n = inputs.len();
         for (i, f) in inputs.iter().enumerate() {
-            let back = n - 1 - i;
+            let back = (n - 1 - i) as i64 * frames_per_step.max(1);
             let head = if back == 0 {
                 "t".to_string()
             } else {

@@ -8,9 +8,18 @@ mod labelled;
 pub mod text;
 
 pub use crate::metrics::column::Column;
+
+/// An RGB picture (for TensorBoard, PNG and GIF), row-major interleaved (HWC).
+pub struct Picture {
+    pub tag: String,
+    pub height: usize,
+    pub width: usize,
+    pub rgb: Vec<u8>,
+}
 pub use anim::write_gif;
 pub use labelled::{
-    depth_bar, display_range, labelled_grid, labelled_grid_layout, DepthBar, Layout,
+    depth_bar, display_range, labelled_grid, labelled_grid_every, labelled_grid_layout, DepthBar,
+    Layout,
 };
 
 use crate::config::PostProcessConfig;
@@ -20,7 +29,6 @@ use crate::metrics::depth::DepthConfig;
 use crate::metrics::postprocess::panoptic_fusion;
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::task::HorizonOutputs;
-use crate::train::log::Picture;
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor};

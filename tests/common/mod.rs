@@ -115,6 +115,18 @@ pub fn eval_json(
         "pdcast {args:?}: {}",
         String::from_utf8_lossy(&o.stderr)
     );
+    // stdout: the report's headline table and where the full report is, not the whole report
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    let first_table = md.split("\n## ").nth(1).expect("report.md has a table");
+    assert!(
+        stdout.contains(first_table.lines().next().unwrap())
+            && stdout.contains("| Last seen frame |")
+            && stdout.contains("full report")
+            && !stdout.contains("## Protocol")
+            && stdout.lines().count() < md.lines().count() / 2,
+        "eval stdout:\n{stdout}"
+    );
     let text = std::fs::read_to_string(out.join("metrics.json")).expect("metrics.json");
     serde_json::from_str(&text).expect("metrics.json is JSON")
 }

@@ -247,6 +247,8 @@ pub fn cityscapes_dvps(root: &Path) {
             let depth = |x: usize, y: usize| {
                 if y < 4 {
                     0
+                } else if (x, y) == (DW - 1, DH - 1) {
+                    200 * 256 // beyond 80 m: ViP-DeepLab keeps every depth > 0
                 } else {
                     (256 * (10 + x) + y) as u16
                 }
