@@ -167,6 +167,25 @@ fn apply(m: &M4, p: [f64; 3]) -> [f64; 3] {
     [q(0), q(1), q(2)]
 }
 
+/// `<frame> <values...>` lines of a poses file: the values of each line.
+fn pose_rows(path: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let row = |l: &str| {
+        l.split_whitespace()
+            .skip(1)
+            .map(|x| x.parse().unwrap())
+            .collect()
+    };
+    text.lines().map(row).collect()
+}
+
+/// [R 0; 0 1] of a row-major 3×3 rotation.
+fn rot4(r: &[f64]) -> M4 {
+    m4(&[
+        r[0], r[1], r[2], 0., r[3], r[4], r[5], 0., r[6], r[7], r[8], 0., 0., 0., 0., 1.,
+    ])
+}
+
 fn velodyne(path: &Path) -> Vec<[f64; 4]> {
     let b = std::fs::read(path).unwrap();
     assert_eq!(b.len() % 16, 0, "{}", path.display());
@@ -315,10 +334,7 @@ fn kitti360_layout_encodings_and_lidar() {
     // LiDAR: X_rect = R_rect_00 · inv(T_cam0→velo) · X_velo, pixel = round(K X / z)
     let persp = calib(&root.join("calibration/perspective.txt"));
     assert_eq!(persp["S_rect_00"], vec![352.0, 96.0]);
-    let r = &persp["R_rect_00"];
-    let r_rect = m4(&[
-        r[0], r[1], r[2], 0., r[3], r[4], r[5], 0., r[6], r[7], r[8], 0., 0., 0., 0., 1.,
-    ]);
+    let r_rect = rot4(&persp["R_rect_00"]);
     let c2v_text = std::fs::read_to_string(root.join("calibration/calib_cam_to_velo.txt")).unwrap();
     let c2v: Vec<f64> = c2v_text
         .split_whitespace()
@@ -339,25 +355,13 @@ fn kitti360_layout_encodings_and_lidar() {
     }
     // poses: cam0_to_world == pose · cam_to_pose(image_00) · inv(R_rect_00)
     let c2p = &calib(&root.join("calibration/calib_cam_to_pose.txt"))["image_00"];
-    let poses =
-        std::fs::read_to_string(root.join(format!("data_poses/{K360_SEQ}/poses.txt"))).unwrap();
-    let cam0 =
-        std::fs::read_to_string(root.join(format!("data_poses/{K360_SEQ}/cam0_to_world.txt")))
-            .unwrap();
-    for (pl, cl) in poses.lines().zip(cam0.lines()) {
-        let pv: Vec<f64> = pl
-            .split_whitespace()
-            .skip(1)
-            .map(|x| x.parse().unwrap())
-            .collect();
-        let cv: Vec<f64> = cl
-            .split_whitespace()
-            .skip(1)
-            .map(|x| x.parse().unwrap())
-            .collect();
-        let m = mul(&mul(&m4(&pv), &m4(c2p)), &inv(&r_rect));
-        for (a, b) in m.iter().flatten().zip(&cv) {
-            assert!((a - b).abs() < 1e-8, "{pl}");
+    let poses = pose_rows(&root.join(format!("data_poses/{K360_SEQ}/poses.txt")));
+    let cam0 = pose_rows(&root.join(format!("data_poses/{K360_SEQ}/cam0_to_world.txt")));
+    assert_eq!(poses.len(), cam0.len());
+    for (f, (pv, cv)) in poses.iter().zip(&cam0).enumerate() {
+        let m = mul(&mul(&m4(pv), &m4(c2p)), &inv(&r_rect));
+        for (a, b) in m.iter().flatten().zip(cv) {
+            assert!((a - b).abs() < 1e-8, "frame {f}: {pv:?}");
         }
     }
     let manifest: serde_json::Value = serde_json::from_str(
@@ -405,18 +409,9 @@ fn kitti360_instances_persist_and_move() {
     let persp = calib(&root.join("calibration/perspective.txt"));
     let p = &persp["P_rect_00"];
     let k = [p[0], p[5], p[2], p[6]];
-    let poses =
-        std::fs::read_to_string(root.join(format!("data_poses/{K360_SEQ}/cam0_to_world.txt")))
-            .unwrap();
-    let c2w: Vec<M4> = poses
-        .lines()
-        .map(|l| {
-            m4(&l
-                .split_whitespace()
-                .skip(1)
-                .map(|x| x.parse().unwrap())
-                .collect::<Vec<f64>>())
-        })
+    let c2w: Vec<M4> = pose_rows(&root.join(format!("data_poses/{K360_SEQ}/cam0_to_world.txt")))
+        .iter()
+        .map(|v| m4(v))
         .collect();
     let frame = |f: usize| {
         let (w, inst) = png16(&root.join(format!(
@@ -589,11 +584,7 @@ fn kitti_raw_layout_splits_and_monodepth2_projection() {
         let velo2cam = m4(&[
             r[0], r[1], r[2], t[0], r[3], r[4], r[5], t[1], r[6], r[7], r[8], t[2],
         ]);
-        let rect = m4(&[
-            rr[0], rr[1], rr[2], 0., rr[3], rr[4], rr[5], 0., rr[6], rr[7], rr[8], 0., 0., 0., 0.,
-            1.,
-        ]);
-        let v2r = mul(&rect, &velo2cam);
+        let v2r = mul(&rot4(rr), &velo2cam);
         for f in [0, 5] {
             let scan = root.join(format!("{date}/{drive}/velodyne_points/data/{f:010}.bin"));
             let exact = root.join(format!(

@@ -7,6 +7,7 @@
 //! depth, one constant (the median) and everything far away. If it did not, no network could
 //! learn depth from this data through this loss, whatever its budget.
 mod common;
+mod photometric;
 use pdcast::config::Config;
 use pdcast::data::batch::{collate, Batch};
 use pdcast::data::io::read_gray16;
@@ -14,31 +15,9 @@ use pdcast::data::loader::{Loader, LoaderState};
 use pdcast::data::pipeline::{build_shared, loader_options, Role};
 use pdcast::model::task::ForecastTask;
 use pdcast::run::build_task;
+use photometric::{four_scales, gen_tree};
 use std::path::Path;
 use tch::{Kind, Tensor};
-
-/// A synthetic tree in the benchmark's layout: one sequence of 16 frames, seed 11.
-fn tree() -> std::path::PathBuf {
-    let dir = common::tmpdir("photometric-landscape");
-    let o = common::pdcast(&[
-        "gen-data",
-        "kitti360",
-        "--out",
-        dir.to_str().unwrap(),
-        "--sequences",
-        "1",
-        "--frames",
-        "16",
-        "--height",
-        "64",
-        "--width",
-        "192",
-        "--seed",
-        "11",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    dir
-}
 
 /// The exact depth `[B, 1, H, W]` of each sample's target frame (metres; 0 = sky), from the
 /// generator's sidecar (no crop, flip or resize: augmentation is off below).
@@ -73,16 +52,6 @@ fn to_disp(depth: &Tensor, (min_d, max_d): (f64, f64)) -> Tensor {
     ((d.reciprocal() - 1.0 / max_d) / (1.0 / min_d - 1.0 / max_d)).clamp(0.0, 1.0)
 }
 
-/// The decoder's four scales of one full-resolution disparity (area means).
-fn four_scales(disp: &Tensor) -> Vec<Tensor> {
-    (0..4)
-        .map(|s| match 1i64 << s {
-            1 => disp.shallow_clone(),
-            f => disp.avg_pool2d([f, f], [f, f], [0, 0], false, true, None),
-        })
-        .collect()
-}
-
 /// pdcast's photometric + smoothness loss (training weights) of one depth map.
 fn loss(task: &ForecastTask, batch: &Batch, depth: &Tensor, noise: &[Tensor]) -> f64 {
     let disps = four_scales(&to_disp(depth, task.model.depth_range()));
@@ -97,7 +66,8 @@ fn loss(task: &ForecastTask, batch: &Batch, depth: &Tensor, noise: &[Tensor]) ->
 
 #[test]
 fn the_exact_depth_is_the_photometric_minimum() {
-    let root = tree();
+    // a synthetic tree in the benchmark's layout: one sequence of 16 frames, seed 11
+    let root = gen_tree("landscape", (64, 192), 16, 11);
     let sets = [
         format!("data.root={}", root.display()),
         "data.horizons=[0]".to_string(),
