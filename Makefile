@@ -18,7 +18,7 @@ NPROC ?= 1
 TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
-.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark lint fmt doctor
+.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark depth-study lint fmt doctor
 
 setup: $(STAMP)
 
@@ -94,6 +94,11 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 BENCH_SCALE ?= 1
 benchmark: build
 	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)
+
+# Does self-supervised depth emerge? Depth-and-pose-only runs of the single-frame model, scored
+# every 250 steps (docs/results.md); resumable. STEPS= (default 2000), VARIANTS=posenet,exact,...
+depth-study: build
+	$(VPY) tools/depth_study.py $(if $(STEPS),--steps $(STEPS)) $(if $(VARIANTS),--variants $(VARIANTS))
 
 lint: setup
 	cargo fmt --check

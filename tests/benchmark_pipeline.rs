@@ -162,3 +162,53 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     // the work folder holds four models' checkpoints (about 3 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `make depth-study` at a tiny scale (`tools/depth_study.py --tiny`: 2 steps of two variants):
+/// the tree, the step-0 constant predictor, the runs, the per-checkpoint evals and the table,
+/// whose numbers are the evals' metrics.json; a second call trains and scores nothing anew.
+#[test]
+fn depth_study_runs_at_a_tiny_scale_and_resumes() {
+    let work = common::tmpdir("depth-study");
+    let study = || {
+        Command::new(common::python())
+            .arg(common::repo("tools/depth_study.py"))
+            .args(["--tiny", "--variants", "posenet,exact_min2"])
+            .args(["--bin", env!("CARGO_BIN_EXE_pdcast")])
+            .arg("--work")
+            .arg(&work)
+            .output()
+            .expect("running tools/depth_study.py")
+    };
+    let out = ok(&study());
+    let table = std::fs::read_to_string(work.join("table.md")).unwrap();
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work.join("table.json")).unwrap()).unwrap();
+    for (run, step) in [
+        ("step0", 0),
+        ("posenet", 1),
+        ("posenet", 2),
+        ("exact_min2", 2),
+    ] {
+        let m: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(work.join(format!("eval/{run}-{step}/metrics.json"))).unwrap(),
+        )
+        .unwrap();
+        let rmse = m["horizons"]["t+0"]["depth"]["rmse"].as_f64().unwrap();
+        assert_eq!(
+            j[run][step.to_string()]["rmse"].as_f64(),
+            Some(rmse),
+            "{run} {step}"
+        );
+        assert!(
+            table.contains(&format!("| {run} | {step} | {rmse:.2} |")),
+            "{table}"
+        );
+    }
+    assert!(out.contains("table.md"), "{out}");
+    let again = ok(&study());
+    assert!(
+        !again.contains(" train ") && !again.contains(" eval "),
+        "{again}"
+    );
+    std::fs::remove_dir_all(&work).unwrap();
+}

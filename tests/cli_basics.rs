@@ -71,6 +71,18 @@ fn config_errors_name_key_and_file_and_exit_2() {
         &["train", "--config", ok_s, "--set", "model.name=resnet9000"],
         &["model.name", "resnet9000"],
     );
+    // a relative data.root resolves against the working directory, and the error says which
+    let cwd = std::env::current_dir().unwrap().display().to_string();
+    expect_error(
+        &[
+            "check-data",
+            "--config",
+            ok_s,
+            "--set",
+            "data.root=no/such/tree",
+        ],
+        &["no/such/tree", "relative to the working directory", &cwd],
+    );
     expect_error(
         &[
             "train",

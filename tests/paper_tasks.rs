@@ -320,6 +320,66 @@ fn tiny(root: &Path, resize: &str) -> Vec<String> {
     .collect()
 }
 
+/// `pdcast stream` of the Cityscapes model (`data.frame_stride` 3, horizons 0 / 1 / 3) over one
+/// 30-frame snippet of the synthetic tree: from frame 9 on every frame ends a window of frames 3
+/// apart, the outputs are named in video frames ahead (t+0, t+3, t+9), and the window of the
+/// snippet's annotated frame shows its GT (found by frame name, `_leftImg8bit` dropped).
+fn stream_every_third_frame(cs: &Path, dir: &Path) {
+    let mut snippet: Vec<PathBuf> = vec![];
+    for split in std::fs::read_dir(cs.join("leftImg8bit_sequence")).unwrap() {
+        for city in std::fs::read_dir(split.unwrap().path()).unwrap() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(city.unwrap().path())
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .collect();
+            files.sort();
+            // `<city>_<seq>_<frame>_leftImg8bit.png`: the snippet is `<city>_<seq>`
+            let key = |p: &PathBuf| {
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                let base = name.trim_end_matches("_leftImg8bit.png").to_string();
+                base.rsplit_once('_')
+                    .map(|(s, _)| s.to_string())
+                    .unwrap_or(base)
+            };
+            if let Some(first) = files.first().map(key) {
+                snippet = files.into_iter().filter(|p| key(p) == first).collect();
+            }
+        }
+    }
+    let n = snippet.len();
+    assert!(n >= 20, "{n} frames in the snippet");
+    let out = dir.join("stream-cityscapes");
+    let ckpt = dir.join("run-pdcast_cityscapes/step-00000001.safetensors");
+    let config = common::repo("configs/pdcast_cityscapes.yaml");
+    let mut a: Vec<String> = vec![
+        "stream".into(),
+        "--config".into(),
+        config.display().to_string(),
+    ];
+    a.extend(tiny(cs, "[64,128]"));
+    a.extend(["--checkpoint".into(), ckpt.display().to_string()]);
+    a.extend(["--out".into(), out.display().to_string(), "--frames".into()]);
+    a.extend(snippet.iter().map(|p| p.display().to_string()));
+    let stdout = run(&a);
+    let steps = n - 9;
+    assert!(
+        stdout.contains(&format!("{n} frames, {steps} steps"))
+            && !stdout.contains("GT shown for 0"),
+        "{stdout}"
+    );
+    for h in ["t+0", "t+3", "t+9"] {
+        let written = std::fs::read_dir(out.join(h)).unwrap().count();
+        assert_eq!(written, 2 * steps, "{h}");
+    }
+    assert!(!out.join("t+1").exists());
+    let newest = snippet[n - 1]
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    assert!(out.join(format!("t+9/{newest}_depth.png")).is_file());
+}
+
 fn run(args: &[String]) -> String {
     let o = pdcast(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(
@@ -400,6 +460,7 @@ fn each_task_trains_evaluates_and_writes_its_table() {
         "{md}"
     );
     assert_eq!(horizons(&j), keys(&[0, 1, 3]));
+    stream_every_third_frame(&cs, &dir);
     // Tab. III: KITTI Eigen, Δt = 1, 3, 5, Garg crop and median scaling
     let kr = gen(
         "kitti-raw",

@@ -10,7 +10,9 @@
 //!
 //! Whatever the input dtype (bf16 under `precision: bf16`), the sums, the count, the mean and the
 //! variance are fp32, and the variance is clamped at 0 (E[x²] − E[x]² can round below it), as
-//! PyTorch's SyncBatchNorm keeps its statistics in fp32; the output has the input's dtype.
+//! PyTorch's SyncBatchNorm keeps its statistics in fp32; the output has the input's dtype. Raw
+//! second moments lose precision where |mean| ≫ std (relative error ≈ ε·mean²/var); PyTorch
+//! merges per-rank (mean, M2) pairs instead, which needs an all-gather.
 use crate::dist::ProcessGroup;
 use std::cell::RefCell;
 use std::sync::Arc;
@@ -160,8 +162,9 @@ mod tests {
         tch::manual_seed(5);
         let x = (Tensor::randn([4, 3, 6, 7], (Kind::Float, Device::Cpu)) * 4.0 + 300.0)
             .to_kind(Kind::BFloat16);
-        // a constant channel: its variance is exactly 0, never below
-        let _ = x.narrow(1, 2, 1).fill_(300.0);
+        // a constant channel whose fp32 sums of x² (168 · 4128² ≈ 2.9e9) round: E[x²] − E[x]²
+        // comes out off 0, possibly below it, where rsqrt(var + eps) would be NaN unclamped
+        let _ = x.narrow(1, 2, 1).fill_(4128.0);
         let xf = x.to_kind(Kind::Float);
         let _g = enable(None);
         let y = bn.forward_t(&x, true);
@@ -173,8 +176,10 @@ mod tests {
         let rv = bn.bn.running_var.copy();
         let want_rm = &mean * MOMENTUM;
         let want_rv = (&var * (n / (n - 1.0))) * MOMENTUM + (1.0 - MOMENTUM);
-        let gap_m = (&rm - want_rm).abs().max().double_value(&[]);
-        let gap_v = (&rv - &want_rv).abs().max().double_value(&[]);
+        // channels 0 and 1 (the constant channel 2 is checked below)
+        let two = |t: &Tensor| t.narrow(0, 0, 2);
+        let gap_m = (two(&rm) - two(&want_rm)).abs().max().double_value(&[]);
+        let gap_v = (two(&rv) - two(&want_rv)).abs().max().double_value(&[]);
         eprintln!("measured: sync_bn bf16 running mean {gap_m:.2e} var {gap_v:.2e}");
         // fp32 E[x²] ≈ 9e4 carries ~1e-2 of rounding (ε·9e4), ×0.1 momentum; bf16 sums would be
         // off by ~ε_bf16·9e4 ≈ 350, far beyond Var x ≈ 16
@@ -183,12 +188,13 @@ mod tests {
             "running mean {gap_m}, var {gap_v}"
         );
         assert!(
-            rv.double_value(&[2]) >= 1.0 - MOMENTUM,
-            "a constant channel's variance is >= 0"
+            rv.double_value(&[2]) >= 1.0 - MOMENTUM - 1e-6,
+            "a constant channel's variance is >= 0: running var {}",
+            rv.double_value(&[2])
         );
         let shape = [1i64, 3, 1, 1];
         let want = (&xf - mean.view(shape)) * (var.view(shape) + EPS).rsqrt();
-        let gap = (y.to_kind(Kind::Float) - want)
+        let gap = (y.to_kind(Kind::Float).narrow(1, 0, 2) - want.narrow(1, 0, 2))
             .abs()
             .max()
             .double_value(&[]);

@@ -294,10 +294,17 @@ mod tests {
         let big = ((1u64 << 21) - 1) as f64;
         assert!(check(&[big; 8]));
         assert!(!check(&[big, big - 1.0, big, big, big, big, big, big]));
+        // 3 ranks holding 10 parameters each, with the same names: fine
         let pairs = [(30.0, 300.0), (3.0 * h[0], 3.0 * h[0] * h[0])];
-        assert!(check_same_gradients(10, &pairs, 3).is_err());
-        let pairs = [(30.0, 300.0)];
         assert!(check_same_gradients(10, &pairs, 3).is_ok());
+        // 10, 11 and 12: Σ 33, Σx² 365
+        assert!(check_same_gradients(11, &[(33.0, 365.0)], 3).is_err());
+        // the same count, other names: the hash part differs on one rank
+        let names = [
+            (30.0, 300.0),
+            (2.0 * h[0] + g[0], 2.0 * h[0] * h[0] + g[0] * g[0]),
+        ];
+        assert_eq!(check_same_gradients(10, &names, 3).is_err(), h[0] != g[0]);
     }
 
     #[test]
