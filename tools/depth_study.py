@@ -6,7 +6,8 @@ pose only (panoptic loss weights 0, target frame t only, sources t±1, batch 4),
 
 - posenet      the paper's path: PoseNet's poses (default disparity range 0.1..100 m);
 - exact        the tree's exact poses (`loss.photometric.poses: exact`), same range;
-- exact_min2   exact poses, `model.depth_decoder.min_depth: 2` (initial depth ≈ 3.9 m, not 0.2 m).
+- exact_min2   exact poses, `model.depth_decoder.min_depth: 2` (initial depth ≈ 3.9 m, not 0.2 m);
+- posenet_min2 PoseNet's poses with that range.
 
 Every `--every` steps a checkpoint is kept and scored on the validation split at t+0 (median-
 scaled RMSE, Abs Rel, δ<1.25 on `--limit` samples), beside a step-0 model (a near-constant depth,
@@ -37,6 +38,7 @@ VARIANTS = {
     "posenet": ["loss.photometric.poses=posenet"],
     "exact": ["loss.photometric.poses=exact"],
     "exact_min2": ["loss.photometric.poses=exact", "model.depth_decoder.min_depth=2.0"],
+    "posenet_min2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0"],
 }
 
 
