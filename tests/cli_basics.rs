@@ -71,18 +71,24 @@ fn config_errors_name_key_and_file_and_exit_2() {
         &["train", "--config", ok_s, "--set", "model.name=resnet9000"],
         &["model.name", "resnet9000"],
     );
-    // a relative data.root resolves against the working directory, and the error says which
+    // a relative data.root resolves against the working directory, and the problem says which
     let cwd = std::env::current_dir().unwrap().display().to_string();
-    expect_error(
-        &[
-            "check-data",
-            "--config",
-            ok_s,
-            "--set",
-            "data.root=no/such/tree",
-        ],
-        &["no/such/tree", "relative to the working directory", &cwd],
+    let out = common::pdcast(&[
+        "check-data",
+        "--config",
+        ok_s,
+        "--set",
+        "data.root=no/such/tree",
+    ]);
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
     );
+    assert_eq!(out.status.code(), Some(2), "{said}");
+    for n in ["no/such/tree", "relative to the working directory", &cwd] {
+        assert!(said.contains(n), "`{n}` not in: {said}");
+    }
     expect_error(
         &[
             "train",

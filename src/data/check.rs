@@ -157,7 +157,11 @@ pub fn check_data(cfg: &DataConfig) -> CheckReport {
             let before = c.problems.len();
             let root = PathBuf::from(&d.root);
             if !root.is_dir() {
-                c.problem(&root, format!("{} root is not a folder", d.kind.name()));
+                let rel = super::reader::relative_note(&root);
+                c.problem(
+                    &root,
+                    format!("{} root{rel} is not a folder", d.kind.name()),
+                );
                 continue;
             }
             match d.kind {

@@ -55,12 +55,7 @@ pub fn open_reader(
 ) -> Result<Box<dyn Reader>> {
     let root = Path::new(&d.root);
     if !root.is_dir() {
-        let cwd = std::env::current_dir().map_or_else(|_| "?".into(), |c| c.display().to_string());
-        let rel = if root.is_relative() {
-            format!(" (relative to the working directory {cwd})")
-        } else {
-            String::new()
-        };
+        let rel = super::reader::relative_note(root);
         bail!(
             "{} root {}{rel}: not a folder (set data.root)",
             d.kind.name(),

@@ -40,3 +40,14 @@ pub trait Reader: Send + Sync {
     /// why candidate anchors were dropped while indexing
     fn stats(&self) -> IndexStats;
 }
+
+/// " (relative to the working directory D)" for a relative `root`, "" otherwise: what the errors
+/// about a missing dataset root add, since a config's relative paths resolve against the
+/// command's working directory, not the config file's folder.
+pub fn relative_note(root: &std::path::Path) -> String {
+    if !root.is_relative() {
+        return String::new();
+    }
+    let cwd = std::env::current_dir().map_or_else(|_| "?".into(), |c| c.display().to_string());
+    format!(" (relative to the working directory {cwd})")
+}
