@@ -159,7 +159,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             );
         }
         let median_scaling = match args.median_scaling.as_str() {
-            "auto" => !cfg.loss.weights.supervised_depth_on(),
+            "auto" => DepthConfig::for_run(&cfg).median_scaling,
             m => m == "on",
         };
         cfg.data = data_cfg.data.clone();

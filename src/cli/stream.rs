@@ -185,16 +185,14 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     let horizons = feed.data.horizons.clone();
     let labels = cfg.data.label_set;
     let gt = GtIndex::open(&feed);
-    let depth_cfg = DepthConfig {
-        median_scaling: !cfg.loss.weights.supervised_depth_on(),
-        ..Default::default()
-    };
+    let depth_cfg = DepthConfig::for_run(&cfg);
     let model = task.model.as_ref();
     let dev = task.vs.device();
     // a model of `data.frame_stride` s reads every s-th video frame: one ring per phase
     // (frame index mod s), so each frame is encoded once and every frame from the
     // ((k−1)·s)-th on ends a window
     let every = feed.data.frame_stride.max(1);
+    let steps = every as i64; // video frames per model step, as `write_horizons` names them
     let mut rings: Vec<FrameRing> = (0..every).map(|_| FrameRing::new(k)).collect();
     let mut windows: Vec<VecDeque<Tensor>> =
         (0..every).map(|_| VecDeque::with_capacity(k + 1)).collect();
@@ -225,7 +223,6 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         let tw = Instant::now();
         t_fc += (tw - ts).as_secs_f64();
         let stem = stem_of(path);
-        let steps = every as i64;
         let mut cols =
             write_horizons(&args.run.out, &horizons, steps, &stem, &out, native, labels)?;
         if let Some(b) = gt.as_ref().map(|g| g.sample(path)).transpose()?.flatten() {

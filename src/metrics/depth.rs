@@ -38,6 +38,18 @@ impl Default for DepthConfig {
     }
 }
 
+impl DepthConfig {
+    /// How a run's depth is scored by default (`eval --median-scaling auto`, validation, the
+    /// pictures): per-image median scaling unless the run has a supervised depth term, i.e. for
+    /// self-supervised depth (the Monodepth2 monocular protocol); the other fields default.
+    pub fn for_run(cfg: &crate::config::Config) -> Self {
+        Self {
+            median_scaling: !cfg.loss.weights.supervised_depth_on(),
+            ..Default::default()
+        }
+    }
+}
+
 /// The Garg crop of an H×W image: (row range, column range), Monodepth2's int casts.
 pub fn garg_crop((h, w): (i64, i64)) -> (std::ops::Range<i64>, std::ops::Range<i64>) {
     let at = |f: f64, n: i64| (f * n as f64) as i64;

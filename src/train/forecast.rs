@@ -12,21 +12,13 @@ use crate::train::{StepOutput, Task};
 use anyhow::Result;
 use tch::nn;
 
-/// Depth as `pdcast eval` scores it by default: median-scaled unless depth is supervised.
-fn picture_depth(cfg: &Config) -> DepthConfig {
-    DepthConfig {
-        median_scaling: !cfg.loss.weights.supervised_depth_on(),
-        ..Default::default()
-    }
-}
-
 impl Task for ForecastTask {
     type Sample = Sample;
 
     /// PDC-Q (mean and per horizon), PQ and RMSE on the first `train.val_samples` of the val
     /// split, post-processed as `pdcast eval` does (median scaling unless depth is supervised).
     fn validate(&self, cfg: &Config) -> Result<Vec<(String, f64)>> {
-        let depth = picture_depth(cfg);
+        let depth = DepthConfig::for_run(cfg);
         let opts = EvalOptions {
             save: None,
             post: cfg.postprocess,
@@ -62,7 +54,7 @@ impl Task for ForecastTask {
                 self.labels,
                 self.model.depth_range(),
                 &cfg.postprocess,
-                &picture_depth(cfg),
+                &DepthConfig::for_run(cfg),
             )?
         } else {
             vec![]
