@@ -110,6 +110,7 @@ fn eval_cache() -> anyhow::Result<()> {
             max_samples: limit,
             save: None,
             feature_cache: cache,
+            resolution: Default::default(),
         };
         evaluate(&cfg, &task, &opts)
     };

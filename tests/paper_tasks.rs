@@ -460,6 +460,7 @@ fn each_task_trains_evaluates_and_writes_its_table() {
         "{md}"
     );
     assert_eq!(horizons(&j), keys(&[0, 1, 3]));
+    assert_eq!(j["score_resolution"], "native");
     stream_every_third_frame(&cs, &dir);
     // Tab. III: KITTI Eigen, Δt = 1, 3, 5, Garg crop and median scaling
     let kr = gen(
@@ -493,6 +494,36 @@ fn each_task_trains_evaluates_and_writes_its_table() {
     );
     assert!(!md.contains("PDC-Q per depth threshold"), "{md}");
     assert_eq!(horizons(&j), keys(&[0, 1, 3, 5]));
+    // scored as Monodepth2 scores it, with the entry counts and the common-entry table
+    assert_eq!(j["score_resolution"], "native");
+    assert!(md.contains("scored at the GT's native size"), "{md}");
+    let listed = std::fs::read_to_string(kr.join("splits/eigen/test_files.txt"))
+        .unwrap()
+        .lines()
+        .count();
+    let scored: Vec<u64> = j["entries"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| {
+            assert_eq!(g["listed"].as_u64(), Some(listed as u64), "{g}");
+            g["scored"].as_u64().unwrap()
+        })
+        .collect();
+    assert!(scored[3] < scored[0], "t+5 lacks entries: {scored:?}");
+    assert!(
+        md.contains(&format!("t+5 scores {} of the {listed} entries", scored[3])),
+        "{md}"
+    );
+    let common = j["common"]["frames"].as_u64().unwrap();
+    assert_eq!(common, scored[3]);
+    assert!(
+        md.contains(&format!(
+            "The same on the {common} target frames that every horizon scores"
+        )),
+        "{md}"
+    );
+    assert_eq!(j["common"]["model"]["horizons"]["t+1"]["frames"], common);
     for h in j["horizons"].as_object().unwrap().values() {
         assert!(h["depth"]["abs_rel"].as_f64().unwrap().is_finite());
     }

@@ -11,9 +11,10 @@
 use super::score::write_outputs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
-use crate::data::config::DatasetKind;
+use crate::data::config::{DatasetKind, EntryFrame};
 use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::{evaluate, EvalOptions};
+use crate::metrics::native::ScoreResolution;
 use crate::metrics::report::{markdown_with, Layout};
 use crate::metrics::score::encode_rgb8;
 use crate::metrics::EvalSample;
@@ -61,6 +62,13 @@ pub struct EvalArgs {
     /// default: the config's `postprocess.stuff_area`
     #[arg(long)]
     pub stuff_area: Option<i64>,
+    /// where forecasts are scored: feed (against GT resized to the feed size), native (the
+    /// forecast upsampled to the GT's own size: logits, centres, offsets and disparity bilinear,
+    /// then post-processed there; LiDAR projected at native size), or auto (native for kinds
+    /// cityscapes and kitti-raw, as Graber et al.'s Tab. II and Monodepth2's Tab. III score
+    /// them; feed otherwise)
+    #[arg(long, default_value = "auto")]
+    pub score_resolution: String,
     /// evaluate at most N samples (0 = all)
     #[arg(long, default_value_t = 0)]
     pub limit: usize,
@@ -112,6 +120,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     let data_cfg = Config::load(&args.config, &args.set)?;
+    let resolution = match args.score_resolution.as_str() {
+        "auto" => match data_cfg.data.kind {
+            DatasetKind::Cityscapes | DatasetKind::KittiRaw => ScoreResolution::Native,
+            _ => ScoreResolution::Feed,
+        },
+        r => ScoreResolution::parse(r)?,
+    };
     let garg_crop = match args.depth_crop.as_str() {
         "auto" => data_cfg.data.kind == DatasetKind::KittiRaw,
         c => c == "garg",
@@ -179,6 +194,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             max_samples: args.limit,
             save: args.save_predictions.then_some(frames_dir),
             feature_cache: !args.no_feature_cache,
+            resolution,
         };
         let outcome = evaluate(&cfg, &task, &opts)
             .with_context(|| format!("evaluating {}", ckpt.display()))?;
@@ -233,13 +249,35 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if data_cfg.data.kind == DatasetKind::CityscapesDvps {
         notes.push("Cityscapes-DVPS: t+1 and t+2 are the next two labelled frames (5 and 10 video frames ahead), the paper's Tab. I columns \"Δt = 3\" and \"Δt = 5\"".into());
     }
+    notes.push(match resolution {
+        ScoreResolution::Native => "scored at the GT's native size: the forecast upsampled to it (semantic logits, centre heatmap and disparity bilinear, offsets bilinear and scaled), post-processed there with stuff_area and the NMS kernel scaled with the image; LiDAR depth projected at native size".into(),
+        ScoreResolution::Feed => "scored at the feed size: GT resized to it (labels nearest, LiDAR pooled to the closest point per feed pixel)".into(),
+    });
+    if data_cfg.data.entry_frame != EntryFrame::Anchor {
+        for g in &first.outcome.entries {
+            let hs: Vec<String> = g.horizons.iter().map(|&h| layout.name(h)).collect();
+            notes.push(format!(
+                "{} scores {} of the {} entries of the split (the others lack a past frame or a target)",
+                hs.join(", "),
+                g.kept,
+                g.listed
+            ));
+        }
+    }
     if layout.frames_per_step > 1 {
         notes.push(format!(
             "Δt counts video frames: one horizon step is data.frame_stride = {} frames",
             layout.frames_per_step
         ));
     }
-    let md = markdown_with("pdcast eval", &table, &notes, layout);
+    let mut md = markdown_with("pdcast eval", &table, &notes, layout);
+    let common = common_section(&rows, last_seen, layout);
+    if let Some(c) = &common {
+        // right after the headline table (a slice of `md`)
+        let h = headline(&md);
+        let end = h.as_ptr() as usize - md.as_ptr() as usize + h.len();
+        md.insert_str(end, c);
+    }
     let row_json = |r: &Row| {
         let mut j = r.outcome.model.to_json();
         if let Some(o) = j.as_object_mut() {
@@ -251,6 +289,20 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             o.insert("model".into(), json!(r.model));
             o.insert("name".into(), json!(r.name));
             o.insert("samples".into(), json!(r.outcome.samples));
+            o.insert("score_resolution".into(), json!(resolution));
+            let entries: Vec<_> = r
+                .outcome
+                .entries
+                .iter()
+                .map(|g| json!({"horizons": g.horizons, "scored": g.kept, "listed": g.listed}))
+                .collect();
+            o.insert("entries".into(), json!(entries));
+            if let Some(c) = &r.outcome.common {
+                o.insert(
+                    "common".into(),
+                    json!({"frames": c.frames, "model": c.model.to_json(), "last_seen_frame": c.last_seen.to_json()}),
+                );
+            }
             o.insert("postprocess".into(), json!(post));
         }
         j
@@ -281,6 +333,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         pictures.push(path.display().to_string());
     }
     print!("{}", headline(&md));
+    if let Some(c) = &common {
+        print!("{c}");
+    }
     println!(
         "eval: full report (per threshold, per class, depth errors, protocol) {} and {}; \
          pictures of the first sample: {}",
@@ -289,6 +344,32 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         pictures.join(", ")
     );
     Ok(())
+}
+
+/// The headline table on only the target frames that every horizon scored (with a heading
+/// saying how many), when some horizon scored frames another did not.
+fn common_section(rows: &[Row], last_seen: &Row, layout: Layout) -> Option<String> {
+    let c = rows[0].outcome.common.as_ref()?;
+    let mut table: Vec<(&str, &crate::metrics::forecast::ForecastReport)> = rows
+        .iter()
+        .filter_map(|r| {
+            r.outcome
+                .common
+                .as_ref()
+                .map(|c| (r.name.as_str(), &c.model))
+        })
+        .collect();
+    table.push((
+        "Last seen frame",
+        &last_seen.outcome.common.as_ref()?.last_seen,
+    ));
+    let md = markdown_with("", &table, &[], layout);
+    let section = headline(&md);
+    let body = section.split_once('\n')?.1;
+    Some(format!(
+        "## The same on the {} target frames that every horizon scores\n{body}",
+        c.frames
+    ))
 }
 
 /// The report's first table (its headline: PDC-Q, PQ and RMSE per horizon, or the paper

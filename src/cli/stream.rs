@@ -219,7 +219,7 @@ pub fn run(args: &StreamArgs) -> Result<()> {
             continue;
         }
         let ts = Instant::now();
-        let out = postprocess(model, ring.forecast(model, &horizons), labels, &post);
+        let out = postprocess(model, &ring.forecast(model, &horizons), labels, &post);
         let tw = Instant::now();
         t_fc += (tw - ts).as_secs_f64();
         let stem = stem_of(path);

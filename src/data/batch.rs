@@ -38,6 +38,37 @@ pub struct TargetBatch {
     pub depth: Tensor,
     /// None for datasets without panoptic labels
     pub panoptic: Option<PanopticBatch>,
+    /// per sample: the target frame's name (`TargetSample::name`)
+    pub names: Vec<String>,
+    /// per sample: the GT at native size, when the dataset was built to deliver it
+    pub native: Option<Vec<NativeBatchGt>>,
+}
+
+/// One sample's GT at its native image size, shaped as a batch of one (native sizes may differ
+/// between samples, so they are not stacked).
+#[derive(Debug)]
+pub struct NativeBatchGt {
+    /// `[1, H, W]` i64 panoptic ids; None without panoptic labels
+    pub panoptic: Option<Tensor>,
+    /// `[1, 1, H, W]` metres, 0 = none
+    pub depth: Tensor,
+}
+
+impl NativeBatchGt {
+    fn new(t: &super::sample::NativeTarget, device: Device) -> Self {
+        let (h, w) = (t.height as i64, t.width as i64);
+        NativeBatchGt {
+            panoptic: t.panoptic.as_ref().map(|p| {
+                Tensor::from_slice(p)
+                    .view([1, h, w])
+                    .to_kind(Kind::Int64)
+                    .to_device(device)
+            }),
+            depth: Tensor::from_slice(&t.depth)
+                .view([1, 1, h, w])
+                .to_device(device),
+        }
+    }
 }
 
 /// One training / evaluation batch.
@@ -245,12 +276,23 @@ pub fn collate(samples: &[Sample], device: Device) -> Result<Batch> {
                 })
             }
         };
+        let native = samples
+            .iter()
+            .map(|s| {
+                s.targets[k]
+                    .native
+                    .as_ref()
+                    .map(|t| NativeBatchGt::new(t, device))
+            })
+            .collect::<Option<Vec<_>>>();
         targets.push(TargetBatch {
             horizon: t0.horizon,
             frame: t0.frame as i64,
             sources: t0.sources.iter().map(|&i| i as i64).collect(),
             depth,
             panoptic,
+            names: samples.iter().map(|s| s.targets[k].name.clone()).collect(),
+            native,
         });
     }
     let mut kv = Vec::with_capacity(samples.len() * 4);

@@ -27,7 +27,7 @@ use super::config::DatasetKind;
 use super::io::{check_size, read_gray16, read_gray8, read_rgb8, read_text};
 use super::labels::LABEL_DIVISOR;
 use super::reader::{Reader, ReaderOptions};
-use super::sample::{Clip, IndexStats, Labels};
+use super::sample::{Clip, IndexStats, Labels, NativeGt};
 
 /// Snippet index of the annotated frame (0-based; "the 20th frame").
 pub const ANNOTATED_INDEX: i64 = 19;
@@ -375,12 +375,22 @@ impl Reader for Cityscapes {
         }
         let k = to_native(it.camera.intrinsics, self.native);
         let l = self.labels(it)?;
-        let labels = Labels {
-            semantic: resize_nearest(&l.semantic, self.native, feed),
-            instance: resize_nearest(&l.instance, self.native, feed),
-        };
-        let depth = resize_nearest(&self.depth(it, k[0])?, self.native, feed);
+        let labels = l.resized(self.native, feed);
+        let native_depth = self.depth(it, k[0])?;
+        let depth = resize_nearest(&native_depth, self.native, feed);
         let n = plan.horizons.len();
+        // only the annotated frame is labelled: every horizon targets it
+        let name = format!("cityscapes/{}", stem(&e.city, &e.seq, e.frame));
+        let native_gt = if self.opts.native_gt {
+            let g = NativeGt {
+                size: self.native,
+                labels: Some(l),
+                depth: native_depth,
+            };
+            vec![g; n]
+        } else {
+            Vec::new()
+        };
         Ok(Clip {
             height: feed.0,
             width: feed.1,
@@ -388,6 +398,8 @@ impl Reader for Cityscapes {
             images,
             labels: vec![Some(labels); n],
             depth: vec![depth; n],
+            target_names: vec![name; n],
+            native_gt,
             intrinsics: scale_intrinsics(k, self.native, feed),
             cam_to_world: None,
         })

@@ -21,7 +21,7 @@ use super::cityscapes as cs;
 use super::io::{check_size, read_gray16, read_rgb8};
 use super::labels::{LABEL_DIVISOR, VOID_PANOPTIC};
 use super::reader::{Reader, ReaderOptions};
-use super::sample::{Clip, IndexStats, Labels};
+use super::sample::{Clip, IndexStats, Labels, NativeGt};
 use crate::data::config::DatasetKind;
 
 /// The native size the configured intrinsics refer to (Cityscapes full resolution).
@@ -268,6 +268,14 @@ impl CityscapesDvps {
 
     /// class·1000+instance → (label-set trainId, instance key); key = value + 1 so that the
     /// first instance (number 0) is not mistaken for "no instance".
+    /// `cityscapes-dvps/<file stem>` of frame `t` of sequence `si`.
+    fn frame_name(&self, si: usize, t: i64) -> String {
+        format!(
+            "cityscapes-dvps/{}",
+            self.seqs[si].1.get(&t).map(String::as_str).unwrap_or("?")
+        )
+    }
+
     fn decode_panoptic(&self, raw: &[u16]) -> Labels {
         let ls = self.opts.labels;
         let (mut semantic, mut instance) =
@@ -297,10 +305,7 @@ impl Reader for CityscapesDvps {
 
     fn name(&self, i: usize) -> String {
         let (si, t) = self.samples[i];
-        format!(
-            "cityscapes-dvps/{}",
-            self.seqs[si].1.get(&t).map(String::as_str).unwrap_or("?")
-        )
+        self.frame_name(si, t)
     }
 
     fn stats(&self) -> IndexStats {
@@ -321,16 +326,14 @@ impl Reader for CityscapesDvps {
             self.check_size(&p, img.height, img.width)?;
             images.push(resize_image(&img.data, self.native, 3, feed));
         }
-        let (mut labels, mut depth) = (Vec::new(), Vec::new());
+        let (mut labels, mut depth, mut names, mut native_gt) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for h in &plan.horizons {
             let p = self.path(si, t + h, SUFFIX_PANOPTIC)?;
             let pan = read_gray16(&p)?;
             self.check_size(&p, pan.height, pan.width)?;
             let l = self.decode_panoptic(&pan.data);
-            labels.push(Some(Labels {
-                semantic: resize_nearest(&l.semantic, self.native, feed),
-                instance: resize_nearest(&l.instance, self.native, feed),
-            }));
+            labels.push(Some(l.resized(self.native, feed)));
             let p = self.path(si, t + h, SUFFIX_DEPTH)?;
             let d = read_gray16(&p)?;
             self.check_size(&p, d.height, d.width)?;
@@ -339,6 +342,14 @@ impl Reader for CityscapesDvps {
             // `--max-depth`, docs/metrics.md)
             let metres: Vec<f32> = d.data.iter().map(|&v| v as f32 / 256.0).collect();
             depth.push(resize_nearest(&metres, self.native, feed));
+            names.push(self.frame_name(si, t + h));
+            if self.opts.native_gt {
+                native_gt.push(NativeGt {
+                    size: self.native,
+                    labels: Some(l),
+                    depth: metres,
+                });
+            }
         }
         Ok(Clip {
             height: feed.0,
@@ -347,6 +358,8 @@ impl Reader for CityscapesDvps {
             images,
             labels,
             depth,
+            target_names: names,
+            native_gt,
             intrinsics: scale_intrinsics(self.intrinsics[si], self.native, feed),
             cam_to_world: None,
         })

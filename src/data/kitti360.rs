@@ -18,12 +18,12 @@ use anyhow::{anyhow, bail, Context, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use super::augment::{resize_image, resize_nearest, scale_intrinsics};
+use super::augment::{resize_image, scale_intrinsics};
 use super::calib::{mat_inv, mat_mul, parse_poses, Kitti360Calib, Mat4};
 use super::io::{frame_path, list_frames, read_gray16, read_gray8, read_rgb8, read_text};
 use super::lidar::{PixelRule, Projector};
 use super::reader::{Reader, ReaderOptions};
-use super::sample::{Clip, IndexStats, Labels};
+use super::sample::{Clip, IndexStats, Labels, NativeGt};
 use crate::data::config::DatasetKind;
 
 /// One split line: sequence, frame, rgb and semantic paths (relative to root).
@@ -266,10 +266,7 @@ impl Kitti360 {
                 }
             })
             .collect();
-        Ok(Labels {
-            semantic: resize_nearest(&semantic, self.native, self.opts.feed),
-            instance: resize_nearest(&instance, self.native, self.opts.feed),
-        })
+        Ok(Labels { semantic, instance })
     }
 
     /// Rectified cam0 → world = pose · cam_to_pose · inv(R_rect) (kitti360Scripts project.py).
@@ -322,14 +319,24 @@ impl Reader for Kitti360 {
             self.check_size(&p, img.height, img.width)?;
             images.push(resize_image(&img.data, self.native, 3, self.opts.feed));
         }
-        let (mut labels, mut depth) = (Vec::new(), Vec::new());
+        let (mut labels, mut depth, mut names, mut native_gt) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for h in &plan.horizons {
             let (sem, inst) = seq.labels.get(&(t + h)).ok_or_else(|| {
                 anyhow!("kitti360 {}: frame {} has no label entry", seq.name, t + h)
             })?;
-            labels.push(Some(self.labels(sem, inst)?));
+            let l = self.labels(sem, inst)?;
+            labels.push(Some(l.resized(self.native, self.opts.feed)));
             let scan = frame_path(&velodyne_dir(&self.root, &seq.name), t + h, "bin");
             depth.push(self.opts.cache.depth(&scan, &self.proj)?);
+            names.push(format!("kitti360/{}/{:010}", seq.name, t + h));
+            if self.opts.native_gt {
+                native_gt.push(NativeGt {
+                    size: self.native,
+                    labels: Some(l),
+                    depth: self.opts.cache.depth(&scan, &self.proj.at_native())?,
+                });
+            }
         }
         Ok(Clip {
             height: self.opts.feed.0,
@@ -338,6 +345,8 @@ impl Reader for Kitti360 {
             images,
             labels,
             depth,
+            target_names: names,
+            native_gt,
             intrinsics: scale_intrinsics(self.calib.intrinsics(), self.native, self.opts.feed),
             cam_to_world: self.cam_to_world(seq, t),
         })

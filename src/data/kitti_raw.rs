@@ -18,7 +18,7 @@ use super::calib::KittiRawCalib;
 use super::io::{frame_path, list_frames, read_rgb8, read_text};
 use super::lidar::{PixelRule, Projector};
 use super::reader::{Reader, ReaderOptions};
-use super::sample::{Clip, IndexStats};
+use super::sample::{Clip, IndexStats, NativeGt};
 use crate::data::config::DatasetKind;
 
 /// One Eigen split line.
@@ -253,17 +253,28 @@ impl Reader for KittiRaw {
             images.push(resize_image(&img.data, native, 3, self.opts.feed));
         }
         let vdir = velodyne_dir(&self.root, &d.drive);
-        let depth = self
-            .opts
-            .plan
-            .horizons
+        let horizons = &self.opts.plan.horizons;
+        let scan = |h: &i64| frame_path(&vdir, t + h, "bin");
+        let depth = horizons
             .iter()
-            .map(|h| {
-                self.opts
-                    .cache
-                    .depth(&frame_path(&vdir, t + h, "bin"), proj)
-            })
+            .map(|h| self.opts.cache.depth(&scan(h), proj))
             .collect::<Result<Vec<_>>>()?;
+        let mut native_gt = Vec::new();
+        if self.opts.native_gt {
+            // Monodepth2's `generate_depth_map` at the image's own size: no pooling to the feed
+            let at_native = proj.at_native();
+            for h in horizons {
+                native_gt.push(NativeGt {
+                    size: native,
+                    labels: None,
+                    depth: self.opts.cache.depth(&scan(h), &at_native)?,
+                });
+            }
+        }
+        let target_names = horizons
+            .iter()
+            .map(|h| format!("kitti-raw/{}/image_0{}/{:010}", d.drive, d.cam, t + h))
+            .collect();
         Ok(Clip {
             height: self.opts.feed.0,
             width: self.opts.feed.1,
@@ -271,6 +282,8 @@ impl Reader for KittiRaw {
             images,
             labels: vec![None; self.opts.plan.horizons.len()],
             depth,
+            target_names,
+            native_gt,
             intrinsics: scale_intrinsics(calib.intrinsics(), native, self.opts.feed),
             cam_to_world: None,
         })

@@ -90,6 +90,15 @@ impl Projector {
         depth
     }
 
+    /// The same projection with the output at the native size (one point per native pixel,
+    /// the closest, as Monodepth2's `generate_depth_map` keeps it).
+    pub fn at_native(&self) -> Projector {
+        Projector {
+            feed: self.native,
+            ..self.clone()
+        }
+    }
+
     /// Everything the depth map depends on besides the scan itself.
     fn key_text(&self) -> String {
         let p: Vec<String> = self

@@ -23,8 +23,8 @@ use super::labels::LabelSet;
 use super::lidar::{cache_folder, DepthCache};
 use super::loader::{Dataset, Draw, LoaderOptions};
 use super::reader::{Reader, ReaderOptions};
-use super::sample::{Clip, FramePlan, IndexStats, Sample, TargetSample};
-use super::targets::{panoptic_targets, small_area, PanopticTargets, TargetParams};
+use super::sample::{Clip, FramePlan, IndexStats, NativeGt, NativeTarget, Sample, TargetSample};
+use super::targets::{panoptic_ids, panoptic_targets, small_area, PanopticTargets, TargetParams};
 
 /// Training (augmented, cropped) or validation (plain feed size).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,6 +53,17 @@ pub fn open_reader(
     split: &str,
     role: Role,
 ) -> Result<Box<dyn Reader>> {
+    open_reader_with(cfg, d, split, role, false)
+}
+
+/// [`open_reader`]; `native_gt` also delivers each target's GT at native size.
+fn open_reader_with(
+    cfg: &DataConfig,
+    d: &DatasetConfig,
+    split: &str,
+    role: Role,
+    native_gt: bool,
+) -> Result<Box<dyn Reader>> {
     let root = Path::new(&d.root);
     if !root.is_dir() {
         let rel = super::reader::relative_note(root);
@@ -78,6 +89,7 @@ pub fn open_reader(
         },
         frame_stride: d.frame_stride.max(1),
         camera_dir: d.camera_dir.clone(),
+        native_gt,
     };
     let r: Box<dyn Reader> = match d.kind {
         DatasetKind::Kitti360 => Box::new(Kitti360::open(root, split, &d.split_file, opts)?),
@@ -124,6 +136,15 @@ pub struct PdDataset {
 /// Build the datasets of `role` from the config (validated first). Every dataset with a split
 /// for that role must yield at least one sample; the error says why one did not.
 pub fn build_dataset(cfg: &DataConfig, role: Role) -> Result<PdDataset> {
+    build_dataset_with(cfg, role, false)
+}
+
+/// [`build_dataset`]; with `native_gt` (validation only) every target also carries its GT at
+/// the native image size (`TargetSample::native`), for `eval --score-resolution native`.
+pub fn build_dataset_with(cfg: &DataConfig, role: Role, native_gt: bool) -> Result<PdDataset> {
+    if native_gt && role == Role::Train {
+        bail!("native-size GT is for evaluation (validation role) only");
+    }
     cfg.validate()?;
     let mut parts = Vec::new();
     let mut len = 0;
@@ -136,7 +157,7 @@ pub fn build_dataset(cfg: &DataConfig, role: Role) -> Result<PdDataset> {
         if split.is_empty() {
             continue;
         }
-        let reader = open_reader(cfg, &d, split, role)
+        let reader = open_reader_with(cfg, &d, split, role, native_gt)
             .with_context(|| format!("{} {} split", d.kind.name(), split))?;
         if reader.is_empty() {
             bail!(
@@ -351,6 +372,8 @@ impl PdDataset {
             small_weight: self.small_weight,
         };
         let mut targets = Vec::with_capacity(plan.horizons.len());
+        let mut native_gt = clip.native_gt.into_iter();
+        let mut names = clip.target_names.into_iter();
         for (k, (labels, depth)) in clip.labels.into_iter().zip(clip.depth).enumerate() {
             let mut depth = cutter.plane(depth);
             let mut panoptic = match labels {
@@ -370,12 +393,22 @@ impl PdDataset {
                     flip_targets(t, cw);
                 }
             }
+            let native = match native_gt.next() {
+                Some(g) => Some(native_target(g, self.labels).with_context(|| {
+                    format!("{name}: native-size targets at t+{}", plan.horizons[k])
+                })?),
+                None => None,
+            };
             targets.push(TargetSample {
                 horizon: plan.horizons[k],
                 frame: plan.targets[k],
                 sources: plan.sources[k].clone(),
                 depth,
                 panoptic,
+                name: names
+                    .next()
+                    .unwrap_or_else(|| format!("{name}@t+{}", plan.horizons[k])),
+                native,
             });
         }
         let n = plan.offsets.len() * ch * cw * 3;
@@ -428,6 +461,21 @@ impl PdDataset {
             flipped: flip,
         })
     }
+}
+
+/// A native-size GT as scored: panoptic ids (the same rule as the feed-size targets) and depth.
+fn native_target(g: NativeGt, labels: LabelSet) -> Result<NativeTarget> {
+    let (h, w) = g.size;
+    let panoptic = match g.labels {
+        Some(l) => Some(panoptic_ids(&l.semantic, &l.instance, w, labels)?),
+        None => None,
+    };
+    Ok(NativeTarget {
+        height: h,
+        width: w,
+        panoptic,
+        depth: g.depth,
+    })
 }
 
 /// Mirror all target maps of a [H, W] frame of width `w`; the x offset changes sign.

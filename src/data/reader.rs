@@ -25,6 +25,9 @@ pub struct ReaderOptions {
     pub frame_stride: usize,
     /// cityscapes-dvps: Cityscapes `camera/` folder for per-snippet intrinsics (empty: none)
     pub camera_dir: String,
+    /// also deliver each target's GT at the native image size (`Clip::native_gt`), for
+    /// `eval --score-resolution native`
+    pub native_gt: bool,
 }
 
 /// A dataset reader: indexed anchors → decoded clips at feed resolution.

@@ -7,6 +7,7 @@
 //! frame plays which role.
 use std::collections::BTreeSet;
 
+use super::augment::resize_nearest;
 use super::calib::Mat4;
 use super::targets::PanopticTargets;
 
@@ -109,6 +110,29 @@ pub struct Labels {
     pub instance: Vec<u32>,
 }
 
+impl Labels {
+    /// Both maps nearest-resized from `from` to `to` (H, W), as every reader shrinks its labels.
+    pub fn resized(&self, from: (usize, usize), to: (usize, usize)) -> Labels {
+        Labels {
+            semantic: resize_nearest(&self.semantic, from, to),
+            instance: resize_nearest(&self.instance, from, to),
+        }
+    }
+}
+
+/// A target frame's GT at the dataset's native image size, for scoring there
+/// (`eval --score-resolution native`). Readers deliver it only when
+/// `ReaderOptions::native_gt` is set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NativeGt {
+    /// (H, W) of the frame's image files
+    pub size: (usize, usize),
+    /// None for datasets without panoptic labels
+    pub labels: Option<Labels>,
+    /// metres, 0 = none (LiDAR projected at the native size: no pooling to the feed size)
+    pub depth: Vec<f32>,
+}
+
 /// A decoded clip at feed resolution, before augmentation. Produced by a reader.
 #[derive(Debug, Clone)]
 pub struct Clip {
@@ -122,6 +146,11 @@ pub struct Clip {
     pub labels: Vec<Option<Labels>>,
     /// per horizon: depth of the target frame in metres, 0 = none
     pub depth: Vec<Vec<f32>>,
+    /// per horizon: the target frame's name, the same from every sample that holds it
+    /// (e.g. `kitti-raw/<drive>/image_02/0000000069`), to match entries across horizons
+    pub target_names: Vec<String>,
+    /// per horizon: the target's GT at native size; empty unless `ReaderOptions::native_gt`
+    pub native_gt: Vec<NativeGt>,
     /// [fx, fy, cx, cy] at feed resolution
     pub intrinsics: [f64; 4],
     /// per plan offset: rectified camera → world, when the dataset has poses for all of them
@@ -140,6 +169,20 @@ pub struct TargetSample {
     pub depth: Vec<f32>,
     /// None for datasets without panoptic labels (KITTI raw)
     pub panoptic: Option<PanopticTargets>,
+    /// the target frame's name ([`Clip::target_names`])
+    pub name: String,
+    /// GT at the native image size (validation only, when asked for)
+    pub native: Option<NativeTarget>,
+}
+
+/// A target's GT at native size, as scored: panoptic ids (class·1000 + instance, void 32000),
+/// depth in metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NativeTarget {
+    pub height: usize,
+    pub width: usize,
+    pub panoptic: Option<Vec<i32>>,
+    pub depth: Vec<f32>,
 }
 
 /// One augmented sample in plain memory (no tensors: built on worker threads).

@@ -142,6 +142,43 @@ pub fn instances(
     Ok(keys.into_iter().zip(inst).collect())
 }
 
+/// Panoptic ids of a frame whose maps are `w` wide: class·1000 + instance number for thing
+/// instances, class·1000 for stuff and crowd, void 32000 for ignored pixels. What the metrics
+/// score; the same rule as [`panoptic_targets`]' `panoptic` (used for native-size GT).
+pub fn panoptic_ids(
+    semantic: &[u8],
+    instance: &[u32],
+    w: usize,
+    labels: LabelSet,
+) -> Result<Vec<i32>> {
+    if semantic.len() != instance.len() {
+        bail!(
+            "panoptic ids: {} semantic but {} instance pixels",
+            semantic.len(),
+            instance.len()
+        );
+    }
+    let (keys, idx) = dense_index(semantic, instance, labels);
+    let inst = gather(semantic, &idx, keys.len(), w)?;
+    Ok(ids_of(semantic, &idx, &inst, labels))
+}
+
+fn ids_of(semantic: &[u8], idx: &[u32], inst: &[Instance], labels: LabelSet) -> Vec<i32> {
+    semantic
+        .iter()
+        .zip(idx)
+        .map(|(&class, &k)| {
+            if class == IGNORE || class as usize >= labels.num_classes() {
+                VOID_PANOPTIC
+            } else if k != 0 {
+                class as i32 * LABEL_DIVISOR + inst[k as usize - 1].number
+            } else {
+                class as i32 * LABEL_DIVISOR
+            }
+        })
+        .collect()
+}
+
 /// 1-D Gaussian of the (6σ+3)-wide window, centre index 3σ+1 (value 1 there).
 fn gaussian_1d(sigma: f64) -> (Vec<f32>, i64) {
     let half = (3.0 * sigma + 1.0).round() as i64;
@@ -176,7 +213,7 @@ pub fn panoptic_targets(
         center_weight: vec![0.0; h * w],
         offset: vec![0.0; 2 * h * w],
         offset_weight: vec![0.0; h * w],
-        panoptic: vec![VOID_PANOPTIC; h * w],
+        panoptic: ids_of(semantic, &idx, &inst, labels),
     };
     let (offset_y, offset_x) = t.offset.split_at_mut(h * w);
     for i in 0..h * w {
@@ -186,7 +223,6 @@ pub fn panoptic_targets(
             t.semantic_weight[i] = 0.0;
             continue;
         }
-        let base = class as i32 * LABEL_DIVISOR;
         if idx[i] != 0 {
             let o = &inst[idx[i] as usize - 1];
             let (cy, cx) = o.center;
@@ -194,14 +230,12 @@ pub fn panoptic_targets(
             offset_x[i] = (cx - (i % w) as f64) as f32;
             t.offset_weight[i] = 1.0;
             t.center_weight[i] = 1.0;
-            t.panoptic[i] = base + o.number;
             if (o.area as f64) < p.small_area {
                 t.semantic_weight[i] = p.small_weight;
             }
         } else {
             // stuff, or a thing pixel without an instance (crowd): no centre supervision
             t.center_weight[i] = if labels.is_thing(class) { 0.0 } else { 1.0 };
-            t.panoptic[i] = base;
         }
     }
     let (g, half) = gaussian_1d(p.sigma);

@@ -44,6 +44,17 @@ struct HorizonAcc {
 pub struct ForecastMetrics {
     pub cfg: MetricsConfig,
     acc: BTreeMap<i64, HorizonAcc>,
+    /// per horizon, the statistics of every image added by name ([`Self::update_named`]), for
+    /// the scores on the frames every horizon holds ([`Self::common`])
+    named: BTreeMap<i64, Vec<(String, BatchStats)>>,
+}
+
+/// The scores restricted to the target frames that every horizon scored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommonReport {
+    /// how many frames every horizon scored
+    pub frames: usize,
+    pub report: ForecastReport,
 }
 
 /// Numbers of one horizon (fractions in [0, 1]; `to_json` writes percent).
@@ -136,7 +147,74 @@ impl ForecastMetrics {
         Self {
             cfg,
             acc: BTreeMap::new(),
+            named: BTreeMap::new(),
         }
+    }
+
+    /// [`Self::update`] for a batch whose images are the target frames `names` (one per image,
+    /// the same name for the same frame at every horizon); their statistics are kept for
+    /// [`Self::common`].
+    pub fn update_named(
+        &mut self,
+        horizon: i64,
+        names: &[String],
+        gt_pan: Option<&Tensor>,
+        pred_pan: &Tensor,
+        gt_depth: &Tensor,
+        pred_depth: &Tensor,
+    ) -> Result<()> {
+        let s = batch_stats(&self.cfg, gt_pan, pred_pan, gt_depth, pred_depth)
+            .with_context(|| format!("t+{horizon}"))?;
+        ensure!(
+            names.len() == s.depth.len(),
+            "{} names for a batch of {}",
+            names.len(),
+            s.depth.len()
+        );
+        self.add(horizon, &s);
+        let kept = self.named.entry(horizon).or_default();
+        for (i, name) in names.iter().enumerate() {
+            let one = BatchStats {
+                frames: 1,
+                pairs: s.pairs.as_ref().map(|p| vec![p[i].clone()]),
+                depth: vec![s.depth[i]],
+            };
+            kept.push((name.clone(), one));
+        }
+        Ok(())
+    }
+
+    /// The report on the frames that every horizon scored by name, when there are several
+    /// horizons and at least one of them scored a frame another lacks (entry-defined splits: the
+    /// Eigen entries whose past frames a long horizon does not have); None otherwise.
+    pub fn common(&self) -> Option<CommonReport> {
+        if self.named.len() < 2 {
+            return None;
+        }
+        let sets: Vec<std::collections::BTreeSet<&str>> = self
+            .named
+            .values()
+            .map(|v| v.iter().map(|(n, _)| n.as_str()).collect())
+            .collect();
+        let mut common = sets[0].clone();
+        for s in &sets[1..] {
+            common.retain(|n| s.contains(n));
+        }
+        if sets.iter().all(|s| s.len() == common.len()) {
+            return None;
+        }
+        let mut m = ForecastMetrics::new(self.cfg.clone());
+        for (&h, v) in &self.named {
+            for (n, s) in v {
+                if common.contains(n.as_str()) {
+                    m.add(h, s);
+                }
+            }
+        }
+        Some(CommonReport {
+            frames: common.len(),
+            report: m.compute(),
+        })
     }
 
     /// Add one batch of horizon `horizon`.
@@ -180,6 +258,9 @@ impl ForecastMetrics {
 
     /// Merge another evaluator (same config) into this one.
     pub fn merge(&mut self, o: &ForecastMetrics) {
+        for (h, v) in &o.named {
+            self.named.entry(*h).or_default().extend(v.iter().cloned());
+        }
         for (h, b) in &o.acc {
             match self.acc.get_mut(h) {
                 None => {

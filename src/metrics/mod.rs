@@ -5,6 +5,7 @@ pub mod column;
 pub mod depth;
 pub mod evaluate;
 pub mod forecast;
+pub mod native;
 pub mod pdcq;
 pub mod postprocess;
 pub mod pq;

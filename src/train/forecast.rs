@@ -25,6 +25,8 @@ impl Task for ForecastTask {
             depth,
             max_samples: cfg.train.val_samples,
             feature_cache: true,
+            // validation watches training at the feed size; `eval` scores the tables
+            resolution: crate::metrics::native::ScoreResolution::Feed,
         };
         let out = evaluate(cfg, self, &opts)?;
         let mut v: Vec<(String, f64)> = out.model.scalars().into_iter().collect();
