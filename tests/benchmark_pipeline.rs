@@ -205,6 +205,14 @@ fn depth_study_runs_at_a_tiny_scale_and_resumes() {
         );
     }
     assert!(out.contains("table.md"), "{out}");
+    // the far-field columns (tools/depth_far.py bins) and the model-free table (signal)
+    assert!(table.contains("GT > 30 m: share of SE"), "{table}");
+    assert!(j["exact_min2"]["2"]["far_se"].as_f64().is_some(), "{j}");
+    let far = std::fs::read_to_string(work.join("far_field.md")).unwrap();
+    assert!(
+        far.contains("| t-1, t+1 | exact ×1.0 |") && far.contains("| t-2, t+2 | exact ×0.2 |"),
+        "{far}"
+    );
     let again = ok(&study());
     assert!(
         !again.contains(" train ") && !again.contains(" eval "),

@@ -7,13 +7,16 @@ pose only (panoptic loss weights 0, target frame t only, sources t±1, batch 4),
 - posenet      the paper's path: PoseNet's poses (default disparity range 0.1..100 m);
 - exact        the tree's exact poses (`loss.photometric.poses: exact`), same range;
 - exact_min2   exact poses, `model.depth_decoder.min_depth: 2` (initial depth ≈ 3.9 m, not 0.2 m);
-- posenet_min2 PoseNet's poses with that range.
+- posenet_min2 PoseNet's poses with that range;
+- *_pm2        the same with photometric sources t±2 instead of t±1 (twice the parallax).
 
 Every `--every` steps a checkpoint is kept and scored on the validation split at t+0 (median-
 scaled RMSE, Abs Rel, δ<1.25 on `--limit` samples), beside a step-0 model (a near-constant depth,
-median-scaled: the constant predictor). Resumable: training continues from its newest checkpoint
-(`--resume auto`) and scored checkpoints are not scored again. Writes WORK/table.md and
-WORK/table.json.
+median-scaled: the constant predictor), with the share of the squared error that pixels with GT
+beyond 30 m carry and their mean log(pred/GT) (tools/depth_far.py `bins`, from the scored frames).
+Resumable: training continues from its newest checkpoint (`--resume auto`) and scored checkpoints
+are not scored again. Writes WORK/table.md, WORK/table.json and, once, the model-free far-field
+table WORK/far_field.md (tools/depth_far.py `signal`).
 
 Usage: python tools/depth_study.py [--work DIR] [--steps N] [--every N] [--variants a,b]
        [--limit N] [--threads N] [--tiny]
@@ -25,6 +28,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+import depth_far  # noqa: E402
 COMMON = [
     "data.horizons=[0]",
     "data.batch_size=4",
@@ -39,6 +44,10 @@ VARIANTS = {
     "exact": ["loss.photometric.poses=exact"],
     "exact_min2": ["loss.photometric.poses=exact", "model.depth_decoder.min_depth=2.0"],
     "posenet_min2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0"],
+    "exact_min2_pm2": ["loss.photometric.poses=exact", "model.depth_decoder.min_depth=2.0",
+                       "data.photometric_offsets=[-2,2]"],
+    "posenet_min2_pm2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0",
+                         "data.photometric_offsets=[-2,2]"],
 }
 
 
@@ -95,17 +104,25 @@ def main():
             mj = out / "metrics.json"
             if not mj.is_file():
                 run([a.bin, "eval", "--config", config, "--checkpoint", ck(s), "--out", out,
-                     "--limit", a.limit, *sets([f"data.root={tree}", "data.horizons=[0]",
-                                                f"threads={a.threads}"])],
+                     "--limit", a.limit, "--save-predictions",
+                     *sets([f"data.root={tree}", "data.horizons=[0]", f"threads={a.threads}"])],
                     work / "eval.log")
             d = json.loads(mj.read_text())["horizons"]["t+0"]["depth"]
             rows[name][s] = {k: d[k] for k in ("rmse", "abs_rel", "a1")}
+            if (out / "frames").is_dir():
+                rows[name][s].update(depth_far.far_share(out / "frames"))
     const = rows["step0"][0]["rmse"]
-    lines = ["| run | step | RMSE (m) | × constant | Abs Rel | δ<1.25 |", "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| run | step | RMSE (m) | × constant | Abs Rel | δ<1.25 | GT > 30 m: share of SE | "
+             "mean log(pred/GT) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    cell = lambda m, k, f: format(m[k], f) if k in m else "–"  # noqa: E731
     for name, by_step in rows.items():
         for s, m in by_step.items():
             lines.append(f"| {name} | {s} | {m['rmse']:.2f} | {m['rmse'] / const:.2f} | "
-                         f"{m['abs_rel']:.3f} | {m['a1']:.3f} |")
+                         f"{m['abs_rel']:.3f} | {m['a1']:.3f} | {cell(m, 'far_se', '.2f')} | "
+                         f"{cell(m, 'far_log', '+.2f')} |")
+    far = work / "far_field.md"
+    if not far.is_file():
+        far.write_text(depth_far.signal(tree) + "\n")
     (work / "table.md").write_text("\n".join(lines) + "\n")
     (work / "table.json").write_text(json.dumps(rows, indent=1))
     print("\n".join(lines))
