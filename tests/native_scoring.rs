@@ -7,7 +7,7 @@
 //! noise, so that the forecasts are good but imperfect (PQ well inside (0, 100)), and are scored
 //! through `metrics::evaluate::Scorer`, what `eval` uses per batch.
 mod common;
-use common::{pdcast, run_py, tmpdir};
+use common::{run_py, tmpdir};
 use pdcast::config::PostProcessConfig;
 use pdcast::data::batch::collate;
 use pdcast::data::config::{DataConfig, DatasetKind, EntryFrame};
@@ -26,22 +26,7 @@ use tch::{Device, Kind, Tensor};
 const RANGE: (f64, f64) = (0.1, 100.0);
 
 fn gen(kind: &str, dir: &Path, extra: &[&str]) -> std::path::PathBuf {
-    let root = dir.join(kind);
-    let r = root.display().to_string();
-    let mut args = vec![
-        "gen-data",
-        kind,
-        "--threads",
-        "1",
-        "--seed",
-        "5",
-        "--out",
-        &r,
-    ];
-    args.extend_from_slice(extra);
-    let o = pdcast(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    root
+    common::gen_tree(kind, dir, extra)
 }
 
 /// Head outputs of horizon index `k` of batch `b`: the targets with noise (random logits and no

@@ -16,23 +16,8 @@ const DRAW: Draw = Draw {
     batch_seed: 2,
 };
 
-fn gen(dataset: &str, dir: &Path, extra: &[&str]) -> PathBuf {
-    let root = dir.join(dataset);
-    let mut args = vec![
-        "gen-data",
-        dataset,
-        "--threads",
-        "2",
-        "--seed",
-        "5",
-        "--out",
-    ];
-    let r = root.display().to_string();
-    args.push(&r);
-    args.extend_from_slice(extra);
-    let o = pdcast(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    root
+fn gen(kind: &str, dir: &Path, extra: &[&str]) -> PathBuf {
+    common::gen_tree(kind, dir, extra)
 }
 
 fn manifest(root: &Path) -> serde_json::Value {

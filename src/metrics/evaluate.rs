@@ -346,7 +346,10 @@ impl Scorer {
                             panoptic: g.panoptic.as_ref(),
                             depth: &g.depth,
                         };
-                        self.add(&gt, &at(h), &at(0))?;
+                        let f = at(h);
+                        // at t+0 the forecast is the copied frame: upsample and fuse it once
+                        let last = if h == 0 { None } else { Some(at(0)) };
+                        self.add(&gt, &f, last.as_ref().unwrap_or(&f))?;
                     }
                 }
             }

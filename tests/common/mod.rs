@@ -46,6 +46,26 @@ pub fn pdcast(args: &[&str]) -> Output {
         .expect("running pdcast")
 }
 
+/// `pdcast gen-data KIND` (seed 5, 2 threads) into DIR/KIND with `extra` arguments; the root.
+pub fn gen_tree(kind: &str, dir: &std::path::Path, extra: &[&str]) -> PathBuf {
+    let root = dir.join(kind);
+    let r = root.display().to_string();
+    let mut args = vec![
+        "gen-data",
+        kind,
+        "--threads",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        &r,
+    ];
+    args.extend_from_slice(extra);
+    let o = pdcast(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    root
+}
+
 /// A fresh temporary directory for one test.
 pub fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pdcast-test-{}-{name}", std::process::id()));
