@@ -46,6 +46,7 @@ VARIANTS = {
     "posenet_min2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0"],
     "exact_min2_pm2": ["loss.photometric.poses=exact", "model.depth_decoder.min_depth=2.0",
                        "data.photometric_offsets=[-2,2]"],
+    "posenet_pm2": ["loss.photometric.poses=posenet", "data.photometric_offsets=[-2,2]"],
     "posenet_min2_pm2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0",
                          "data.photometric_offsets=[-2,2]"],
 }
