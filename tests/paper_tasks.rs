@@ -492,12 +492,12 @@ fn each_task_trains_evaluates_and_writes_its_table() {
         .iter()
         .map(|g| {
             assert_eq!(g["listed"].as_u64(), Some(listed as u64), "{g}");
-            g["scored"].as_u64().unwrap()
+            g["samples"].as_u64().unwrap()
         })
         .collect();
     assert!(scored[3] < scored[0], "t+5 lacks entries: {scored:?}");
     assert!(
-        md.contains(&format!("t+5 scores {} of the {listed} entries", scored[3])),
+        md.contains(&format!("t+5: {} of the {listed} entries", scored[3])),
         "{md}"
     );
     let common = j["common"]["frames"].as_u64().unwrap();

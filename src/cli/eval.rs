@@ -257,7 +257,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         for g in &first.outcome.entries {
             let hs: Vec<String> = g.horizons.iter().map(|&h| layout.name(h)).collect();
             notes.push(format!(
-                "{} scores {} of the {} entries of the split (the others lack a past frame or a target)",
+                "{}: {} of the {} entries of the split have every frame it needs (the others lack a past frame or the target)",
                 hs.join(", "),
                 g.kept,
                 g.listed
@@ -294,7 +294,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .outcome
                 .entries
                 .iter()
-                .map(|g| json!({"horizons": g.horizons, "scored": g.kept, "listed": g.listed}))
+                .map(|g| json!({"horizons": g.horizons, "samples": g.kept, "listed": g.listed}))
                 .collect();
             o.insert("entries".into(), json!(entries));
             if let Some(c) = &r.outcome.common {
