@@ -273,10 +273,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let mut md = markdown_with("pdcast eval", &table, &notes, layout);
     let common = common_section(&rows, last_seen, layout);
     if let Some(c) = &common {
-        // right after the headline table (a slice of `md`)
-        let h = headline(&md);
-        let end = h.as_ptr() as usize - md.as_ptr() as usize + h.len();
-        md.insert_str(end, c);
+        // right after the headline table
+        md.insert_str(headline_range(&md).end, c);
     }
     let row_json = |r: &Row| {
         let mut j = r.outcome.model.to_json();
@@ -375,13 +373,17 @@ fn common_section(rows: &[Row], last_seen: &Row, layout: Layout) -> Option<Strin
 /// The report's first table (its headline: PDC-Q, PQ and RMSE per horizon, or the paper
 /// table's layout), what `eval` prints; the rest is in the report file.
 fn headline(md: &str) -> &str {
-    let Some(start) = md.find("\n## ") else {
-        return md;
+    &md[headline_range(md)]
+}
+
+/// Where in `md` its first `## ` section lies (to the start of the next one).
+fn headline_range(md: &str) -> std::ops::Range<usize> {
+    let Some(start) = md.find("\n## ").map(|i| i + 1) else {
+        return 0..md.len();
     };
-    let body = &md[start + 1..];
-    match body[3..].find("\n## ") {
-        Some(end) => &body[..3 + end + 1],
-        None => body,
+    match md[start + 3..].find("\n## ") {
+        Some(end) => start..start + 3 + end + 1,
+        None => start..md.len(),
     }
 }
 

@@ -321,6 +321,7 @@ impl Reader for Kitti360 {
         }
         let (mut labels, mut depth, mut names, mut native_gt) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let at_native = self.opts.native_gt.then(|| self.proj.at_native());
         for h in &plan.horizons {
             let (sem, inst) = seq.labels.get(&(t + h)).ok_or_else(|| {
                 anyhow!("kitti360 {}: frame {} has no label entry", seq.name, t + h)
@@ -330,11 +331,11 @@ impl Reader for Kitti360 {
             let scan = frame_path(&velodyne_dir(&self.root, &seq.name), t + h, "bin");
             depth.push(self.opts.cache.depth(&scan, &self.proj)?);
             names.push(format!("kitti360/{}/{:010}", seq.name, t + h));
-            if self.opts.native_gt {
+            if let Some(p) = &at_native {
                 native_gt.push(NativeGt {
                     size: self.native,
                     labels: Some(l),
-                    depth: self.opts.cache.depth(&scan, &self.proj.at_native())?,
+                    depth: self.opts.cache.depth(&scan, p)?,
                 });
             }
         }

@@ -364,7 +364,7 @@ impl Scorer {
             save_frames(dir, h, gt.names, self.model.cfg.labels, pan, gt.depth, f)?;
         }
         for (m, f) in [(&mut self.model, f), (&mut self.last, last)] {
-            m.update_named(
+            m.update(
                 h,
                 gt.targets,
                 gt.panoptic,

@@ -44,7 +44,7 @@ struct HorizonAcc {
 pub struct ForecastMetrics {
     pub cfg: MetricsConfig,
     acc: BTreeMap<i64, HorizonAcc>,
-    /// per horizon, the statistics of every image added by name ([`Self::update_named`]), for
+    /// per horizon, the statistics of every image added ([`Self::update`]), for
     /// the scores on the frames every horizon holds ([`Self::common`])
     named: BTreeMap<i64, Vec<(String, BatchStats)>>,
 }
@@ -151,10 +151,14 @@ impl ForecastMetrics {
         }
     }
 
-    /// [`Self::update`] for a batch whose images are the target frames `names` (one per image,
-    /// the same name for the same frame at every horizon); their statistics are kept for
+    /// Add one batch of horizon `horizon` whose images are the target frames `names` (one per
+    /// image, the same name for the same frame at every horizon); their statistics are kept for
     /// [`Self::common`].
-    pub fn update_named(
+    ///
+    /// # Shapes
+    /// `gt_pan`, `pred_pan` `[B, H, W]` (class·1000+instance); `gt_depth`, `pred_depth`
+    /// `[B, 1, H, W]` metres (GT 0 = none). `gt_pan` None: depth only.
+    pub fn update(
         &mut self,
         horizon: i64,
         names: &[String],
@@ -215,25 +219,6 @@ impl ForecastMetrics {
             frames: common.len(),
             report: m.compute(),
         })
-    }
-
-    /// Add one batch of horizon `horizon`.
-    ///
-    /// # Shapes
-    /// `gt_pan`, `pred_pan` `[B, H, W]` (class·1000+instance); `gt_depth`, `pred_depth`
-    /// `[B, 1, H, W]` metres (GT 0 = none). `gt_pan` None: depth only.
-    pub fn update(
-        &mut self,
-        horizon: i64,
-        gt_pan: Option<&Tensor>,
-        pred_pan: &Tensor,
-        gt_depth: &Tensor,
-        pred_depth: &Tensor,
-    ) -> Result<()> {
-        let s = batch_stats(&self.cfg, gt_pan, pred_pan, gt_depth, pred_depth)
-            .with_context(|| format!("t+{horizon}"))?;
-        self.add(horizon, &s);
-        Ok(())
     }
 
     /// Accumulate statistics made by [`batch_stats`] (with this evaluator's config).
@@ -445,9 +430,12 @@ mod tests {
         ));
         let pan = Tensor::from_slice(&[11001i64, 11001, 0, 0]).view([1, 2, 2]);
         let d = Tensor::from_slice(&[5.0f32, 5.0, 10.0, 10.0]).view([1, 1, 2, 2]);
-        m.update(0, Some(&pan), &pan, &d, &d).unwrap();
+        let a = ["a".to_string()];
+        m.update(0, &a, Some(&pan), &pan, &d, &d).unwrap();
         let miss = Tensor::from_slice(&[0i64, 0, 0, 0]).view([1, 2, 2]);
-        m.update(3, Some(&pan), &miss, &d, &(&d * 2.0)).unwrap();
+        m.update(3, &a, Some(&pan), &miss, &d, &(&d * 2.0)).unwrap();
+        // both horizons scored the same frame: no separate common-frame report
+        assert!(m.common().is_none());
         let r = m.compute();
         let j = r.to_json();
         assert_eq!(j["label_set"], "codeps14");
@@ -465,7 +453,9 @@ mod tests {
             DepthConfig::default(),
         ));
         let road = Tensor::from_slice(&[0i64, 0, 1000, 1000]).view([1, 2, 2]);
-        stuff_only.update(0, Some(&road), &road, &d, &d).unwrap();
+        stuff_only
+            .update(0, &a, Some(&road), &road, &d, &d)
+            .unwrap();
         let js = stuff_only.compute().to_json();
         let h = &js["horizons"]["t+0"];
         assert_eq!(
@@ -481,11 +471,20 @@ mod tests {
         assert!(m
             .update(
                 1,
+                &a,
                 Some(&pan),
                 &pan,
                 &d,
                 &Tensor::zeros([1, 1, 2, 3], (Kind::Float, Device::Cpu))
             )
             .is_err());
+        // a frame only t+3 scored: the common report keeps frame `a` alone
+        m.update(3, &["b".to_string()], Some(&pan), &pan, &d, &d)
+            .unwrap();
+        let c = m.common().unwrap();
+        assert_eq!(c.frames, 1);
+        assert_eq!(c.report.horizon(3).unwrap().frames, 1);
+        assert_eq!(m.compute().horizon(3).unwrap().frames, 2);
+        assert!(m.update(0, &[], Some(&pan), &pan, &d, &d).is_err());
     }
 }
