@@ -1,7 +1,10 @@
 //! `make benchmark` at a tiny scale (`tools/benchmark.py --tiny`: 2 steps on 2-sequence trees),
-//! so the pipeline cannot rot: trees, the four models' step-0 and trained checkpoints, the evals,
+//! so the pipeline cannot rot: trees, stage 0 (the single-frame models and the pretrained files
+//! written through tools/convert_weights.py, loaded by every model's `model.init`), the four
+//! models' step-0 and fine-tuned checkpoints (PDCast and the Oracle with two seeds), the evals,
 //! the report written between its markers (the hand-written text around it kept), its tables
-//! equal to the evals' metrics.json, the plots, and the resume that skips finished stages.
+//! equal to the evals' metrics.json (two-seed rows the mean of their seeds), the plots, and the
+//! resume that skips finished stages.
 mod common;
 
 use std::path::Path;
@@ -58,11 +61,55 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let first = ok(&bench(&work, &results, &["--set", "threads=2"]));
     for stage in [
         "gen-data bench",
+        "gen-data pretrain",
+        "pretrain pretrain_swin",
+        "pretrain pretrain_codeps",
+        "pretrained files",
         "init pdcast",
         "train oracle",
+        "train pdcast seed1",
+        "train oracle seed1",
         "eval seed2 final",
+        "eval seed2 final-seed1",
     ] {
         assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
+    }
+    // stage 0: the files the real weights convert to, each written by the converter, and every
+    // model's step 0 loaded from them through its `model.init` (run in the work folder)
+    for f in [
+        "swin_tiny",
+        "codeps",
+        "codeps_decoders",
+        "codeps_pose",
+        "codeps_depth_head",
+        "codeps_panoptic",
+    ] {
+        let path = work.join(format!("checkpoints/pretrained/{f}.safetensors"));
+        assert!(path.is_file(), "{}", path.display());
+    }
+    let convert = std::fs::read_to_string(work.join("checkpoints/pretrained/convert.log")).unwrap();
+    assert_eq!(convert.matches("convert codeps:").count(), 5, "{convert}");
+    assert!(convert.contains("convert swin:"), "{convert}");
+    for (model, line) in [
+        (
+            "pdcast",
+            "init: checkpoints/pretrained/swin_tiny.safetensors -> `encoder.`: 177 tensors loaded",
+        ),
+        (
+            "oracle",
+            "init: checkpoints/pretrained/codeps_decoders.safetensors -> ``: 120 tensors loaded",
+        ),
+        (
+            "codeps_plus",
+            "init: checkpoints/pretrained/codeps.safetensors -> ``: 748 tensors loaded",
+        ),
+        (
+            "depth_ps_plus",
+            "init: checkpoints/pretrained/codeps_pose.safetensors -> ``: 108 tensors loaded",
+        ),
+    ] {
+        let log = std::fs::read_to_string(work.join(format!("runs/{model}-init.log"))).unwrap();
+        assert!(log.contains(line), "{model}: {log}");
     }
     let md = std::fs::read_to_string(&results).unwrap();
     assert!(md.starts_with("# Results\n\nhand-written diagnosis\n\n<!-- benchmark:begin -->"));
@@ -72,9 +119,9 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     assert!(!md.contains("\nold\n"));
     // every model and the last-seen row, in both trees and at step 0
     for heading in [
-        "### After 2 steps, held-out sequences of the benchmark tree",
-        "### After 2 steps, held-out sequences of a second tree",
-        "### At initialisation (step 0)",
+        "### After 2 fine-tuning steps, held-out sequences of the benchmark tree",
+        "### After 2 fine-tuning steps, held-out sequences of a second tree",
+        "### At initialisation (step 0",
     ] {
         for name in [
             "Oracle",
@@ -106,9 +153,9 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         j["rows"][2]["last_seen_frame"]["horizons"]
     );
     assert_ne!(j["last_seen"]["horizons"], j["last_seen_frame"]["horizons"]);
-    let heading = "### After 2 steps, held-out sequences of the benchmark tree";
-    let p = row(&md, heading, "PDCast");
-    let l = row(&md, heading, "Last seen frame");
+    let heading = "### After 2 fine-tuning steps, held-out sequences of the benchmark tree";
+    let p = row(&md, heading, "PDCast seed 0");
+    let l = row(&md, heading, "Last seen frame seed 0");
     for (k, h) in ["t+0", "t+1", "t+3", "t+5"].iter().enumerate() {
         let want = |v: &serde_json::Value| format!("{:.2}", v.as_f64().unwrap());
         assert_eq!(p[1 + 3 * k], want(&j["horizons"][h]["pdcq"]), "{h}");
@@ -124,6 +171,23 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "{h}"
         );
     }
+    // the two-seed rows: the mean of seed 0 (the eval above) and seed 1 (its own eval)
+    let j1: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("eval/bench/final-seed1/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(j1["model"], "pdcast");
+    assert_eq!(j1["rows"][0]["model"], "oracle");
+    let mean = row(&md, heading, "PDCast");
+    let s1 = row(&md, heading, "PDCast seed 1");
+    for (k, h) in ["t+0", "t+1", "t+3", "t+5"].iter().enumerate() {
+        let pq = |v: &serde_json::Value| v["horizons"][h]["pq"].as_f64().unwrap();
+        assert_eq!(s1[2 + 3 * k], format!("{:.2}", pq(&j1)), "{h}");
+        let cell: f64 = mean[2 + 3 * k].parse().unwrap();
+        assert!((cell - (pq(&j) + pq(&j1)) / 2.0).abs() < 0.0051, "{h}: {cell}");
+    }
+    assert!(md.contains("PDCast's PQ as a share of the Oracle's"));
+    assert!(md.contains("stage 0 (pretraining) in all"));
     assert!(md.contains("### Checks (as measured)"));
     assert!(md.contains("every model trains on the same loss, `loss` `preset: paper`, `hard_pixel_mining.top_k_ratio: 1.0`"));
     for png in ["horizons_bench.png", "horizons_seed2.png", "train_loss.png"] {
@@ -139,6 +203,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     assert!(again.contains("benchmark: eval seed2 final:"), "{again}");
     for stage in [
         "gen-data",
+        "pretrain",
         "init ",
         "train ",
         "eval bench",
@@ -151,7 +216,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     }
     let md2 = std::fs::read_to_string(&results).unwrap();
     assert_eq!(
-        row(&md2, heading, "PDCast"),
+        row(&md2, heading, "PDCast seed 0"),
         p,
         "the same checkpoints give the same table"
     );
@@ -159,7 +224,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = bench(&work, &results, &["--scale", "-1"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
-    // the work folder holds four models' checkpoints (about 3 GB): do not leave it behind
+    // the work folder holds eight runs' checkpoints (about 6 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -52,6 +52,12 @@ fn shipped_configs_parse() {
         );
         assert_eq!(c.model.decoder_channels, p.model.decoder_channels, "{m}");
     }
+    // every benchmark model loads stage 0's files through the very `model.init` blocks of its
+    // paper config (tools/benchmark.py runs it where `checkpoints/pretrained/` holds them)
+    for m in ["pdcast", "codeps_plus", "depth_ps_plus", "oracle"] {
+        let paper = Config::load(Path::new(&format!("{dir}/{m}_kitti360.yaml")), &[]).unwrap();
+        assert_eq!(load(m).model.init, paper.model.init, "{m}");
+    }
     let paper = Config::load(
         std::path::Path::new(&format!("{dir}/pdcast_kitti360.yaml")),
         &[],

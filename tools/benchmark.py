@@ -2,19 +2,29 @@
 """`make benchmark`: the paper's Table I on synthetic KITTI-360, end to end and resumable.
 
 Stages (each skipped when its output is already there, so an interrupted run resumes where it
-stopped; training itself resumes from its newest checkpoint with `--resume auto`):
+stopped; training itself resumes from its newest checkpoint with `--resume auto`). Every pdcast
+command runs in the work folder, so the `checkpoints/pretrained/*.safetensors` paths of the
+configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the files of stage 0:
 
-1. two synthetic trees (`pdcast gen-data kitti360`, default scene statistics): the benchmark tree
-   (train split = its first sequences, validation = its last max(1, N/5) sequences, never
-   trained on) and a second tree from another seed, of which only the validation split is used;
-2. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
-   initialisation (`pdcast train --stop-at-step 0`) and its training run (`train.steps` ×
-   BENCH_SCALE steps, the same for every model);
-3. `pdcast eval` of every model on both validation splits, PDCast first; the Last-seen-frame row
+1. three synthetic trees (`pdcast gen-data kitti360`, default scene statistics): the benchmark
+   tree (train split = its first sequences, validation = its last max(1, N/5) sequences, never
+   trained on), a second tree from another seed, of which only the validation split is used, and
+   the pretraining tree (a third seed), of which only the train split is used;
+2. stage 0, the paper's initialisation (§IV-A: Swin-T and CoDEPS weights, which do not exist
+   here): the single-frame Swin model (configs/bench/pretrain_swin.yaml) and the single-frame
+   CoDEPS model (configs/bench/pretrain_codeps.yaml) trained on the pretraining tree, then
+   exported by tools/pretrained_files.py through tools/convert_weights.py into the files the
+   real weights convert to (cached like a download);
+3. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
+   initialisation (`pdcast train --stop-at-step 0`: the pretrained files loaded) and its
+   fine-tuning run (`train.steps` × BENCH_SCALE steps, the same for every model); PDCast and the
+   Oracle (the single-frame model behind the Last-seen row) a second time with seed 1;
+4. `pdcast eval` of every model on both validation splits, PDCast first; the Last-seen-frame row
    is the Oracle's prediction of frame t copied to every horizon (the paper's row: a single-frame
    model applied to the last observed frame), beside each model's own t+0 copy; the same at step 0;
-4. the report: tables, checks, plots (PNG) and timings, written between the markers of the
-   results page (docs/results.md by default), figures beside it.
+5. the report: tables (the two-seed models as the mean of their seeds, each seed listed), checks,
+   plots (PNG) and timings, written between the markers of the results page (docs/results.md by
+   default), figures beside it.
 
 Usage: python tools/benchmark.py [--scale S] [--work DIR] [--results FILE] [--tiny]
 """
@@ -29,6 +39,9 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pretrained_files  # noqa: E402
+
 MODELS = [  # (config stem = model name, name in the paper's tables)
     ("pdcast", "PDCast"),
     ("codeps_plus", "CoDEPS(+)"),
@@ -36,6 +49,12 @@ MODELS = [  # (config stem = model name, name in the paper's tables)
     ("oracle", "Oracle"),
 ]
 FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
+SEEDED = ["pdcast", "oracle"]  # trained with seeds 0 and 1: PDCast and the Last-seen model
+PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
+    ("pretrain_swin", "Swin-T ImageNet weights (the encoder)", 500),
+    ("pretrain_codeps", "the CoDEPS checkpoint (ResNet-101, decoders, PoseNet)", 250),
+]
+PAPER_SHARE = {"t+1": 92, "t+3": 81, "t+5": 72}  # PDCast PQ / Oracle PQ, KITTI-360, Tab. I
 LAST_SEEN = "Last seen frame"
 BEGIN, END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
 THRESHOLDS = ["0.1", "0.25", "0.5"]
@@ -61,7 +80,10 @@ class Bench:
         self.trees = {
             "bench": dict(seed=a.seed, dir=self.work / "data" / "bench_kitti360"),
             "seed2": dict(seed=a.seed + 1, dir=self.work / "data" / "second_kitti360"),
+            "pretrain": dict(seed=a.seed + 10, dir=self.work / "data" / "pretrain_kitti360"),
         }
+        self.pre_steps = {m: max(1, round((2 if a.tiny else base) * a.scale)) for m, _, base in PRETRAIN}
+        self.pretrained = self.work / "checkpoints" / "pretrained"
 
     # ---- running things -------------------------------------------------------------------
     def run(self, stage, args, log=None):
@@ -70,7 +92,8 @@ class Bench:
         t0 = time.time()
         out = open(log, "a") if log else None
         try:
-            r = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT if out else None)
+            r = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
+                               cwd=self.work)
         finally:
             if out:
                 out.close()
@@ -108,12 +131,36 @@ class Bench:
                                           "--sequences", self.a.sequences, "--frames", self.a.frames,
                                           "--height", 64, "--width", 192, "--seed", t["seed"]])
 
-    def ckpt(self, model, step, init=False):
-        d = self.work / "runs" / (f"{model}-init" if init else model)
-        return d / f"step-{step:08d}.safetensors"
+    def ckpt(self, model, step, init=False, seed=0):
+        name = f"{model}-init" if init else (model if seed == 0 else f"{model}-seed{seed}")
+        return self.work / "runs" / name / f"step-{step:08d}.safetensors"
+
+    def pretrain(self):
+        """Stage 0: the single-frame models, then their files (redone when a model is newer)."""
+        (self.work / "runs").mkdir(parents=True, exist_ok=True)
+        for model, _, _ in PRETRAIN:
+            final = self.ckpt(model, self.pre_steps[model])
+            if not final.is_file():
+                self.run(f"pretrain {model}", ["train", "--config", self.config(model), "--run-dir",
+                                               final.parent, "--resume", "auto", *self.sets("pretrain"),
+                                               "--set", f"train.steps={self.pre_steps[model]}"],
+                         log=self.work / "runs" / f"{model}.log")
+        ckpts = [self.ckpt(m, self.pre_steps[m]) for m, _, _ in PRETRAIN]
+        files = [self.pretrained / f for f in pretrained_files.FILES]
+        newest = max(c.stat().st_mtime for c in ckpts)
+        if all(f.is_file() and f.stat().st_mtime > newest for f in files):
+            return
+        print(f"benchmark: pretrained files: {' '.join(self.commands_pretrained()[-1:])}", flush=True)
+        t0 = time.time()
+        try:
+            pretrained_files.write_all(ckpts[0], ckpts[1], self.pretrained)
+        except pretrained_files.Bad as e:
+            die(f"pretrained files: {e}")
+        self.timings.setdefault("pretrained files", []).append(round(time.time() - t0, 2))
+        self.timings.setdefault("_commit", {})["pretrained files"] = self.commit()
+        self.timings_path.write_text(json.dumps(self.timings, indent=1))
 
     def train(self):
-        (self.work / "runs").mkdir(parents=True, exist_ok=True)
         for model, _ in MODELS:
             init = self.ckpt(model, 0, init=True)
             if not init.is_file():
@@ -121,19 +168,29 @@ class Bench:
                                            init.parent, "--stop-at-step", 0, "--resume", "auto",
                                            *self.sets("bench"), "--set", f"train.steps={self.steps}"],
                          log=self.work / "runs" / f"{model}-init.log")
-            final = self.ckpt(model, self.steps)
-            if final.is_file():
-                continue
-            self.run(f"train {model}", ["train", "--config", self.config(model), "--run-dir",
-                                        final.parent, "--resume", "auto", *self.sets("bench"),
-                                        "--set", f"train.steps={self.steps}"],
-                     log=self.work / "runs" / f"{model}.log")
+            for seed in (0, 1) if model in SEEDED else (0,):
+                final = self.ckpt(model, self.steps, seed=seed)
+                if final.is_file():
+                    continue
+                tag = "" if seed == 0 else f" seed{seed}"
+                self.run(f"train {model}{tag}", ["train", "--config", self.config(model), "--run-dir",
+                                                 final.parent, "--resume", "auto", *self.sets("bench"),
+                                                 "--set", f"train.steps={self.steps}", "--set", f"seed={seed}"],
+                         log=self.work / "runs" / f"{final.parent.name}.log")
+
+    def eval_plan(self):
+        """(tree, when, checkpoints): PDCast first; the seed-1 pair apart, so that its Oracle
+        makes its Last-seen row."""
+        seed1 = [self.ckpt(m, self.steps, seed=1) for m in SEEDED]
+        return [("bench", "init", [self.ckpt(m, 0, init=True) for m, _ in MODELS]),
+                ("bench", "final", [self.ckpt(m, self.steps) for m, _ in MODELS]),
+                ("bench", "final-seed1", seed1),
+                ("seed2", "final", [self.ckpt(m, self.steps) for m, _ in MODELS]),
+                ("seed2", "final-seed1", seed1)]
 
     def evaluate(self):
-        for tree, when in [("bench", "init"), ("bench", "final"), ("seed2", "final")]:
+        for tree, when, ckpts in self.eval_plan():
             out = self.work / "eval" / tree / when
-            ckpts = [self.ckpt(m, 0, init=True) if when == "init" else self.ckpt(m, self.steps)
-                     for m, _ in MODELS]
             mj = out / "metrics.json"
             if mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts):
                 continue
@@ -160,11 +217,23 @@ class Bench:
         out[LAST_SEEN] = ls["horizons"]
         return out, j
 
+    def final_rows(self, tree):
+        """The final rows of a tree: the two-seed models (PDCast, Oracle, Last seen frame) as the
+        mean of their seeds, each seed as its own row; and the two evals' metrics.json."""
+        r0, j0 = self.rows(tree, "final")
+        r1, j1 = self.rows(tree, "final-seed1")
+        out = dict(r0)
+        for name in SEEDED_ROWS:
+            out[f"{name} seed 0"], out[f"{name} seed 1"] = r0[name], r1[name]
+            out[name] = mean_tree([r0[name], r1[name]])
+        return out, (j0, j1)
+
     def report(self):
         res = Path(self.a.results).resolve()
         fig_dir = res.parent / (res.stem)
         fig_dir.mkdir(parents=True, exist_ok=True)
         order = ["Oracle", LAST_SEEN, "CoDEPS(+)", "[Depth + PS](+)", "PDCast"]
+        seeds = [f"{n} seed {s}" for n in ("PDCast", LAST_SEEN, "Oracle") for s in (0, 1)]
         hs = None
         L = [BEGIN, "", "## The benchmark (`make benchmark`)", ""]
         L += ["Generated by `tools/benchmark.py`; every number below is what this run measured."]
@@ -172,26 +241,34 @@ class Bench:
         checks = []
         for tree, label in [("bench", "held-out sequences of the benchmark tree"),
                             ("seed2", f"held-out sequences of a second tree (seed {self.trees['seed2']['seed']})")]:
-            rows, j = self.rows(tree, "final")
+            rows, (j, j1) = self.final_rows(tree)
             hs = sorted(rows["PDCast"].keys(), key=lambda h: int(h[2:]))
             n = j["horizons"][hs[0]]["frames"]
-            L += [f"### After {self.steps} steps, {label} ({n} anchors)", ""]
-            L += self.main_table(rows, order, hs)
+            L += [f"### After {self.steps} fine-tuning steps, {label} ({n} anchors)", ""]
+            L += ["PDCast, the Oracle and the Last seen frame: the mean of two training seeds "
+                  "(0 and 1), each listed below the line.", ""]
+            L += self.main_table(rows, order + seeds, hs)
+            L += ["", "PDCast's PQ as a share of the Oracle's (the paper, KITTI-360 Tab. I: "
+                  + " / ".join(f"{v} %" for v in PAPER_SHARE.values()) + " at t+1 / t+3 / t+5): "
+                  + " / ".join(f"{100 * rows['PDCast'][h]['pq'] / max(rows['Oracle'][h]['pq'], 1e-9):.0f} %"
+                               for h in hs if h in PAPER_SHARE) + "."]
             L += ["", "PDC-Q per depth threshold u (PDC-Q is their mean):", ""]
             L += self.threshold_table(rows, order, hs)
             L += ["", "PQ of things and stuff:", ""]
             L += self.things_stuff_table(rows, order, hs)
             L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
-            L += self.own_copy_lines(j, hs)
+            L += self.own_copy_lines(j, hs) + self.own_copy_lines(j1, hs, " seed 1")[2:]
             L += [""]
-            checks += self.checks(rows, hs, label, j)
+            checks += self.checks(rows, hs, label, (j, j1))
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
                                f"after {self.steps} steps, {label}")
             L += [f"![PDC-Q and PQ against the horizon]({fig_dir.name}/horizons_{tree}.png)", ""]
         rows0, _ = self.rows("bench", "init")
-        L += ["### At initialisation (step 0), benchmark tree", ""]
-        L += ["CoDEPS(+) starts as a copy of its own t+0 (its forecasting block ends in a "
-              "zero-initialised convolution); the others start from their random initialisation.", ""]
+        L += ["### At initialisation (step 0, the pretrained files loaded), benchmark tree", ""]
+        L += ["Every model starts from the stage-0 files. CoDEPS(+) starts as a copy of its own t+0 "
+              "(its forecasting block ends in a zero-initialised convolution); PDCast's and "
+              "[Depth + PS](+)'s temporal modules pass frame t on (`temporal.init: copy`); the "
+              "Swin models' adapters are new, so their decoders start behind a random map.", ""]
         L += self.main_table(rows0, order, hs) + [""]
         L += ["### Checks (as measured)", ""] + [f"- {c}" for c in checks] + [""]
         self.plot_losses(fig_dir / "train_loss.png")
@@ -239,9 +316,9 @@ class Bench:
                                                  for k in ("pq", "pq_things", "pq_stuff")) + " |")
         return L
 
-    def own_copy_lines(self, j, hs):
+    def own_copy_lines(self, j, hs, tag=""):
         """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row)."""
-        names = dict(MODELS)
+        names = {m: n + tag for m, n in MODELS}
         fut = [h for h in hs if h != "t+0"]
         head = ["Network"] + [f"{k} {h}" for h in fut for k in ("PQ", "PQ own copy", "PDC-Q", "PDC-Q own copy")]
         L = table_head(head)
@@ -251,16 +328,17 @@ class Bench:
                 f"{h[k]['pq']:.2f} | {c[k]['pq']:.2f} | {h[k]['pdcq']:.2f} | {c[k]['pdcq']:.2f}" for k in fut) + " |")
         return L
 
-    def checks(self, rows, hs, label, j):
+    def checks(self, rows, hs, label, evals):
         fut = [h for h in hs if h != "t+0"]
         out = []
         p = rows["PDCast"]
-        own = j["last_seen_frame"]["horizons"]  # PDCast is the eval's first row
+        # PDCast is each eval's first row; its own copy, as its rows, the mean of the two seeds
+        own = mean_tree([j["last_seen_frame"]["horizons"] for j in evals])
         for l, against in [(rows[LAST_SEEN], "the last seen frame (the Oracle's frame t)"),
                            (own, "its own t+0 copied")]:
             for k, what in [("pdcq", "PDC-Q"), ("pq", "PQ")]:
                 wins = [h for h in fut if p[h][k] > l[h][k]]
-                out.append(f"{label}: PDCast above {against} in {what} at "
+                out.append(f"{label}: PDCast (mean of 2 seeds) above {against} in {what} at "
                            f"{len(wins)}/{len(fut)} future horizons ({', '.join(wins) or 'none'}): "
                            + ", ".join(f"{h} {p[h][k]:.2f} vs {l[h][k]:.2f}" for h in fut))
         o = rows["Oracle"]
@@ -287,6 +365,8 @@ class Bench:
         except OSError:
             pass
         t = self.trees
+        pre = ", ".join(f"configs/bench/{m}.yaml {self.pre_steps[m]} steps of batch 4 at Δ = 0 (for {what})"
+                        for m, what, _ in PRETRAIN)
         return [
             f"- Report written {datetime.date.today().isoformat()} at commit `{self.commit()}`; the stages "
             f"ran at {', '.join(f'`{c}`' for c in ran)}; BENCH_SCALE {self.a.scale:g}.",
@@ -295,10 +375,20 @@ class Bench:
             f"- Data: `pdcast gen-data kitti360` at 64×192, {self.a.sequences} sequences × {self.a.frames} "
             f"frames, seed {t['bench']['seed']} (benchmark tree: train split = the first sequences, "
             f"validation = the last max(1, N/5), never trained on) and seed {t['seed2']['seed']} "
-            "(second tree, only its validation split used); default scene statistics.",
-            f"- Budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser steps "
-            "of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant, "
-            "no pretrained weights; CoDEPS decoders and PoseNet at full width in every model.",
+            f"(second tree, only its validation split used), seed {t['pretrain']['seed']} (pretraining "
+            "tree, only its train split used); default scene statistics.",
+            f"- Stage 0, the paper's initialisation (§IV-A): {pre}, on the pretraining tree, "
+            "written by tools/pretrained_files.py through tools/convert_weights.py as swin_tiny, codeps, "
+            "codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic.safetensors. Every model "
+            "loads them through the `model.init` blocks of its configs/*_kitti360.yaml: the Swin encoders "
+            "from the Swin model, the decoders and PoseNet from the CoDEPS model (the paper's reading), "
+            "CoDEPS(+) the whole CoDEPS model; the Swin models' adapters and every temporal and "
+            "forecasting module are new.",
+            f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
+            "steps of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant; CoDEPS "
+            "decoders and PoseNet at full width in every model; `temporal.init: copy` for PDCast and "
+            "[Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
+            "trained with seeds 0 and 1.",
             "- Loss: every model trains on the same loss, " + self.loss_line() + ".",
             "- Last seen frame: the Oracle's prediction of frame t (the last observed frame) copied to every "
             "horizon, the paper's row (a single-frame model on the last seen frame); each model's own t+0 "
@@ -320,11 +410,18 @@ class Bench:
              "| part | seconds | per step |", "|---|---:|---:|"]
         for name in self.trees:
             L.append(f"| gen-data {name} | {total('gen-data ' + name):.0f} | |")
+        for m, _, _ in PRETRAIN:
+            tt = total(f"pretrain {m}")
+            L.append(f"| stage 0: pretrain {m} | {tt:.0f} | {tt / self.pre_steps[m]:.2f} |")
+        L.append(f"| stage 0: pretrained files | {total('pretrained files'):.0f} | |")
+        pre = sum(total(f"pretrain {m}") for m, _, _ in PRETRAIN) + total("pretrained files")
+        L.append(f"| **stage 0 (pretraining) in all** | **{pre:.0f}** ({pre / 60:.1f} min) | |")
         for m, name in MODELS:
-            tt = total(f"train {m}")
-            L.append(f"| train {name} | {tt:.0f} | {tt / self.steps:.2f} |")
-        for stage in ["eval bench init", "eval bench final", "eval seed2 final"]:
-            L.append(f"| {stage} (4 models) | {total(stage):.0f} | |")
+            for seed in (0, 1) if m in SEEDED else (0,):
+                tt = total(f"train {m}" + ("" if seed == 0 else f" seed{seed}"))
+                L.append(f"| train {name}{'' if seed == 0 else ' seed 1'} | {tt:.0f} | {tt / self.steps:.2f} |")
+        for tree, when, ck in self.eval_plan():
+            L.append(f"| eval {tree} {when} ({len(ck)} models) | {total(f'eval {tree} {when}'):.0f} | |")
         inits = sum(total(f"init {m}") for m, _ in MODELS)
         L.append(f"| step-0 checkpoints (4 models) | {inits:.0f} | |")
         allt = sum(sum(v) for k, v in self.timings.items() if not k.startswith("_"))
@@ -346,16 +443,30 @@ class Bench:
         for name, t in self.trees.items():
             out.append(f"pdcast gen-data kitti360 --out {w(t['dir'])} --sequences {self.a.sequences} "
                        f"--frames {self.a.frames} --height 64 --width 192 --seed {t['seed']}")
+        out += self.commands_pretrained()
         root = f"data.root={w(self.trees['bench']['dir'])}"
         for m, _ in MODELS:
             out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m}-init --stop-at-step 0 "
                        f"--set {root} --set train.steps={self.steps}")
+            for seed in (0, 1) if m in SEEDED else (0,):
+                rd = w(self.ckpt(m, self.steps, seed=seed).parent)
+                out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir {rd} --resume auto "
+                           f"--set {root} --set train.steps={self.steps} --set seed={seed}")
+        for tree, when, ckpts in self.eval_plan():
+            ck = " ".join(f"--checkpoint {w(c)}" for c in ckpts)
+            out.append(f"pdcast eval --config configs/bench/pdcast.yaml --set data.root={w(self.trees[tree]['dir'])} "
+                       f"--out eval/{tree}/{when} {ck}")
+        return out
+
+    def commands_pretrained(self):
+        """Stage 0's commands, relative to the work folder (the last one writes the files)."""
+        w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
+        out = []
+        for m, _, _ in PRETRAIN:
             out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m} --resume auto "
-                       f"--set {root} --set train.steps={self.steps}")
-        for tree, t in self.trees.items():
-            ck = " ".join(f"--checkpoint runs/{m}/step-{self.steps:08d}.safetensors" for m, _ in MODELS)
-            out.append(f"pdcast eval --config configs/bench/pdcast.yaml --set data.root={w(t['dir'])} "
-                       f"--out eval/{tree}/final {ck}")
+                       f"--set data.root={w(self.trees['pretrain']['dir'])} --set train.steps={self.pre_steps[m]}")
+        ck = [w(self.ckpt(m, self.pre_steps[m])) for m, _, _ in PRETRAIN]
+        out.append(f"python tools/pretrained_files.py --swin {ck[0]} --codeps {ck[1]} --out {w(self.pretrained)}")
         return out
 
     # ---- plots ----------------------------------------------------------------------------
@@ -400,6 +511,19 @@ class Bench:
         fig.tight_layout()
         fig.savefig(path, dpi=100)
         plt.close(fig)
+
+
+SEEDED_ROWS = ["PDCast", "Oracle", LAST_SEEN]
+
+
+def mean_tree(trees):
+    """The element-wise mean of equally shaped nested dicts of numbers (eval horizon reports)."""
+    first = trees[0]
+    if isinstance(first, dict):
+        return {k: mean_tree([t[k] for t in trees]) for k in first if all(k in t for t in trees)}
+    if isinstance(first, (int, float)) and not isinstance(first, bool):
+        return sum(trees) / len(trees)
+    return first
 
 
 def loss_section(path):
@@ -462,8 +586,9 @@ def git(root, *args):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scale", type=float, default=float(os.environ.get("BENCH_SCALE", "1")),
-                   help="multiplies the training steps (BENCH_SCALE; default 1 = the 75-minute CPU run)")
-    p.add_argument("--steps-base", type=int, default=300, help="steps at scale 1")
+                   help="multiplies the training steps, pretraining included (BENCH_SCALE; default 1 = the "
+                        "100-minute CPU run)")
+    p.add_argument("--steps-base", type=int, default=150, help="fine-tuning steps at scale 1")
     p.add_argument("--sequences", type=int, default=10)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--seed", type=int, default=11, help="benchmark tree seed (the second tree: +1)")
@@ -482,6 +607,7 @@ def main():
         a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 12
     b = Bench(a)
     b.gen_data()
+    b.pretrain()
     b.train()
     b.evaluate()
     b.report()

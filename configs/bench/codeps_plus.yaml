@@ -1,12 +1,17 @@
 # `make benchmark` (tools/benchmark.py): CoDEPS(+) under the budget of configs/bench/pdcast.yaml
 # (same data, resolution, batch, steps, optimiser, loss preset, decoders and PoseNet): CoDEPS's
-# ResNet-101 per past frame (its own encoder, at full width, randomly initialised) and the
-# spatio-temporal convolutional forecasting block over the k = 4 past frames.
+# ResNet-101 per past frame (at full width) and the spatio-temporal convolutional forecasting
+# block over the k = 4 past frames; encoder, decoders and PoseNet from stage 0's CoDEPS model
+# (`codeps.safetensors`, as configs/codeps_plus_kitti360.yaml), the block new.
 name: bench_codeps_plus
 seed: 0
 device: auto
 model:
   name: codeps_plus
+  init:
+    - file: checkpoints/pretrained/codeps.safetensors
+      prefix: ""
+      allow_missing: [forecast.]
   codeps_plus:
     past_frames: 4
 data:
@@ -31,7 +36,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 300
+  steps: 150
   checkpoint_every: 50
   keep_last: 1
   keep_best: false

@@ -1,12 +1,30 @@
 # `make benchmark` (tools/benchmark.py): [Depth + PS](+) under the budget of
 # configs/bench/pdcast.yaml (same data, resolution, batch, steps, optimiser, loss preset, decoders
 # and PoseNet): two PDCast trunks of the same narrow width, one for depth, one for the panoptic
-# heads, trained together.
+# heads, trained together; initialised as configs/depth_ps_plus_kitti360.yaml from stage 0's files.
 name: bench_depth_ps_plus
 seed: 0
 device: auto
 model:
   name: depth_ps_plus
+  init:
+    - file: checkpoints/pretrained/swin_tiny.safetensors
+      prefix: depth.encoder.
+      allow_missing: [norm0., norm1., norm2., norm3.]
+    - file: checkpoints/pretrained/swin_tiny.safetensors
+      prefix: panoptic.encoder.
+      allow_missing: [norm0., norm1., norm2., norm3.]
+    - file: checkpoints/pretrained/codeps_depth_head.safetensors
+      prefix: depth.
+      allow_missing: [encoder., temporal., forecast., adapter.]
+    - file: checkpoints/pretrained/codeps_panoptic.safetensors
+      prefix: panoptic.
+      allow_missing: [encoder., temporal., forecast., adapter.]
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [depth., panoptic.]
+  temporal:
+    init: copy
   encoder:
     embed_dim: 24
     num_heads: [1, 2, 4, 8]
@@ -36,7 +54,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 300
+  steps: 150
   checkpoint_every: 50
   keep_last: 1
   keep_best: false

@@ -1,11 +1,23 @@
 # `make benchmark` (tools/benchmark.py): the Oracle under the budget of configs/bench/pdcast.yaml
 # (same data, resolution, batch, steps, optimiser, loss preset, decoders and PoseNet): PDCast's
-# narrow Swin encoder, adapter and decoders fed the target frame t+Δ itself.
+# narrow Swin encoder, adapter and decoders fed the target frame t+Δ itself, initialised as
+# configs/oracle_kitti360.yaml from stage 0's files. Its prediction of frame t is the benchmark's
+# Last-seen row, so it gets the same fine-tuning steps as each forecaster.
 name: bench_oracle
 seed: 0
 device: auto
 model:
   name: oracle
+  init:
+    - file: checkpoints/pretrained/swin_tiny.safetensors
+      prefix: encoder.
+      allow_missing: [norm0., norm1., norm2., norm3.]
+    - file: checkpoints/pretrained/codeps_decoders.safetensors
+      prefix: ""
+      allow_missing: [encoder., adapter., pose.]
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [encoder., adapter., depth_head., semantic_head., instance_head.]
   encoder:
     embed_dim: 24
     num_heads: [1, 2, 4, 8]
@@ -32,7 +44,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 300
+  steps: 150
   checkpoint_every: 50
   keep_last: 1
   keep_best: false

@@ -1,13 +1,29 @@
 # `make benchmark` (tools/benchmark.py): PDCast on the synthetic KITTI-360 benchmark tree, the
 # budget shared by every configs/bench/*.yaml: 64×192, batch 2, k = 4 past frames,
-# Δ ∈ {0, 1, 3, 5}, Adam 3e-4, one loss (plain CE), `train.steps` × BENCH_SCALE optimiser steps, no pretrained weights
-# (none exist here). Decoders (CoDEPS depth / semantic / instance heads) and PoseNet at full width,
-# the same in every model; the Swin trunk narrow (embed 24), as in configs/smoke.yaml.
+# Δ ∈ {0, 1, 3, 5}, Adam 3e-4, one loss (plain CE), `train.steps` × BENCH_SCALE fine-tuning steps
+# from the pretrained files of stage 0 (configs/bench/pretrain_*.yaml), loaded through the same
+# `model.init` blocks as configs/pdcast_kitti360.yaml (paths relative to the benchmark's work
+# folder, where the benchmark runs). Decoders (CoDEPS depth / semantic / instance heads) and
+# PoseNet at full width, the same in every model; the Swin trunk narrow (embed 24), as in
+# configs/smoke.yaml. PoseNet is fed Monodepth2's inputs (the default `pose_input`), as stage 0
+# trained it, not the `imagenet` inputs of CoDEPS's released PoseNet.
 name: bench_pdcast
 seed: 0
 device: auto
 model:
   name: pdcast
+  init:
+    - file: checkpoints/pretrained/swin_tiny.safetensors
+      prefix: encoder.
+      allow_missing: [norm0., norm1., norm2., norm3.]
+    - file: checkpoints/pretrained/codeps_decoders.safetensors
+      prefix: ""
+      allow_missing: [encoder., temporal., forecast., adapter., pose.]
+    - file: checkpoints/pretrained/codeps_pose.safetensors
+      prefix: ""
+      allow_missing: [encoder., temporal., forecast., adapter., depth_head., semantic_head., instance_head.]
+  temporal:
+    init: copy
   encoder:
     embed_dim: 24
     num_heads: [1, 2, 4, 8]
@@ -37,7 +53,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 300
+  steps: 150
   checkpoint_every: 50
   keep_last: 1
   keep_best: false
