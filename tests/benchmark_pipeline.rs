@@ -184,7 +184,10 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         let pq = |v: &serde_json::Value| v["horizons"][h]["pq"].as_f64().unwrap();
         assert_eq!(s1[2 + 3 * k], format!("{:.2}", pq(&j1)), "{h}");
         let cell: f64 = mean[2 + 3 * k].parse().unwrap();
-        assert!((cell - (pq(&j) + pq(&j1)) / 2.0).abs() < 0.0051, "{h}: {cell}");
+        assert!(
+            (cell - (pq(&j) + pq(&j1)) / 2.0).abs() < 0.0051,
+            "{h}: {cell}"
+        );
     }
     assert!(md.contains("PDCast's PQ as a share of the Oracle's"));
     assert!(md.contains("stage 0 (pretraining) in all"));
