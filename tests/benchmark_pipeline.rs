@@ -189,6 +189,9 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "{h}: {cell}"
         );
     }
+    // seed 1 is another run (new parts' init, data order), not a copy of seed 0
+    assert_ne!(j["horizons"], j1["horizons"]);
+    assert_ne!(j["last_seen"]["horizons"], j1["last_seen"]["horizons"]);
     assert!(md.contains("PDCast's PQ as a share of the Oracle's"));
     assert!(md.contains("stage 0 (pretraining) in all"));
     assert!(md.contains("### Checks (as measured)"));
@@ -210,7 +213,8 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "init ",
         "train ",
         "eval bench",
-        "eval seed2 init",
+        "eval seed2 final-seed1",
+        "pretrained files",
     ] {
         assert!(
             !again.contains(&format!("benchmark: {stage}")),

@@ -34,6 +34,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -145,6 +146,7 @@ class Bench:
                                                final.parent, "--resume", "auto", *self.sets("pretrain"),
                                                "--set", f"train.steps={self.pre_steps[model]}"],
                          log=self.work / "runs" / f"{model}.log")
+                self.expect(final)
         ckpts = [self.ckpt(m, self.pre_steps[m]) for m, _, _ in PRETRAIN]
         files = [self.pretrained / f for f in pretrained_files.FILES]
         newest = max(c.stat().st_mtime for c in ckpts)
@@ -160,9 +162,37 @@ class Bench:
         self.timings.setdefault("_commit", {})["pretrained files"] = self.commit()
         self.timings_path.write_text(json.dumps(self.timings, indent=1))
 
+    def expect(self, ckpt):
+        """A training stage must leave the checkpoint of its step count (a run folder trained
+        past it, e.g. by a larger BENCH_SCALE, resumes beyond it and writes none)."""
+        if not ckpt.is_file():
+            die(f"{ckpt.parent}: no {ckpt.name} after training (the folder holds a run of another "
+                "length, from another BENCH_SCALE?): remove the folder or use another --work")
+
+    def fresh(self, run_dir):
+        """Keeps a run folder only if it started from the current pretrained files: its stamp
+        (their sizes and times, written when it started) must match; a folder without a stamp
+        must hold a file newer than them. Otherwise it is removed and trained again."""
+        files = [self.pretrained / f for f in pretrained_files.FILES]
+        now = json.dumps({f.name: [f.stat().st_size, f.stat().st_mtime] for f in files}, sort_keys=True)
+        stamp = run_dir / "pretrained.json"
+        if run_dir.is_dir():
+            if stamp.is_file():
+                stale = stamp.read_text() != now
+            else:
+                newest = max((f.stat().st_mtime for f in run_dir.rglob("*") if f.is_file()), default=0)
+                stale = newest < max(f.stat().st_mtime for f in files)
+            if stale:
+                print(f"benchmark: {run_dir.name}: not started from the current pretrained files; "
+                      "trained again", flush=True)
+                shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(now)
+
     def train(self):
         for model, _ in MODELS:
             init = self.ckpt(model, 0, init=True)
+            self.fresh(init.parent)
             if not init.is_file():
                 self.run(f"init {model}", ["train", "--config", self.config(model), "--run-dir",
                                            init.parent, "--stop-at-step", 0, "--resume", "auto",
@@ -170,6 +200,7 @@ class Bench:
                          log=self.work / "runs" / f"{model}-init.log")
             for seed in (0, 1) if model in SEEDED else (0,):
                 final = self.ckpt(model, self.steps, seed=seed)
+                self.fresh(final.parent)
                 if final.is_file():
                     continue
                 tag = "" if seed == 0 else f" seed{seed}"
@@ -177,6 +208,7 @@ class Bench:
                                                  final.parent, "--resume", "auto", *self.sets("bench"),
                                                  "--set", f"train.steps={self.steps}", "--set", f"seed={seed}"],
                          log=self.work / "runs" / f"{final.parent.name}.log")
+                self.expect(final)
 
     def eval_plan(self):
         """(tree, when, checkpoints): PDCast first; the seed-1 pair apart, so that its Oracle
@@ -246,7 +278,7 @@ class Bench:
             n = j["horizons"][hs[0]]["frames"]
             L += [f"### After {self.steps} fine-tuning steps, {label} ({n} anchors)", ""]
             L += ["PDCast, the Oracle and the Last seen frame: the mean of two training seeds "
-                  "(0 and 1), each listed below the line.", ""]
+                  "(0 and 1); the rows after the first five are the two seeds apart.", ""]
             L += self.main_table(rows, order + seeds, hs)
             L += ["", "PDCast's PQ as a share of the Oracle's (the paper, KITTI-360 Tab. I: "
                   + " / ".join(f"{v} %" for v in PAPER_SHARE.values()) + " at t+1 / t+3 / t+5): "
@@ -257,7 +289,7 @@ class Bench:
             L += ["", "PQ of things and stuff:", ""]
             L += self.things_stuff_table(rows, order, hs)
             L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
-            L += self.own_copy_lines(j, hs) + self.own_copy_lines(j1, hs, " seed 1")[2:]
+            L += self.own_copy_lines(j, hs, 0) + self.own_copy_lines(j1, hs, 1)[2:]
             L += [""]
             checks += self.checks(rows, hs, label, (j, j1))
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
@@ -312,13 +344,14 @@ class Bench:
         L = table_head(head)
         for name in order:
             r = rows[name]
-            L.append(f"| {name} | " + " | ".join(f"{r[h][k]:.2f}" for h in hs
+            L.append(f"| {name} | " + " | ".join(num(r[h][k]) for h in hs
                                                  for k in ("pq", "pq_things", "pq_stuff")) + " |")
         return L
 
-    def own_copy_lines(self, j, hs, tag=""):
-        """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row)."""
-        names = {m: n + tag for m, n in MODELS}
+    def own_copy_lines(self, j, hs, seed):
+        """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row); the
+        two-seed models' rows named with their seed."""
+        names = {m: n + (f" seed {seed}" if m in SEEDED else "") for m, n in MODELS}
         fut = [h for h in hs if h != "t+0"]
         head = ["Network"] + [f"{k} {h}" for h in fut for k in ("PQ", "PQ own copy", "PDC-Q", "PDC-Q own copy")]
         L = table_head(head)
@@ -429,7 +462,8 @@ class Bench:
         return L
 
     def command_lines(self):
-        L = [f"make benchmark BENCH_SCALE={self.a.scale:g}   # = python tools/benchmark.py --scale {self.a.scale:g}"]
+        L = [f"make benchmark BENCH_SCALE={self.a.scale:g}   # = python tools/benchmark.py --scale {self.a.scale:g}",
+             f"cd {os.path.relpath(self.work, self.root)}   # what it runs, each in the work folder:"]
         seen = set()
         for c in self.commands_planned():
             if c not in seen:
@@ -439,6 +473,7 @@ class Bench:
 
     def commands_planned(self):
         w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
+        cfg = lambda m: w(self.config(m))  # noqa: E731
         out = []
         for name, t in self.trees.items():
             out.append(f"pdcast gen-data kitti360 --out {w(t['dir'])} --sequences {self.a.sequences} "
@@ -446,15 +481,15 @@ class Bench:
         out += self.commands_pretrained()
         root = f"data.root={w(self.trees['bench']['dir'])}"
         for m, _ in MODELS:
-            out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m}-init --stop-at-step 0 "
+            out.append(f"pdcast train --config {cfg(m)} --run-dir runs/{m}-init --stop-at-step 0 "
                        f"--set {root} --set train.steps={self.steps}")
             for seed in (0, 1) if m in SEEDED else (0,):
                 rd = w(self.ckpt(m, self.steps, seed=seed).parent)
-                out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir {rd} --resume auto "
+                out.append(f"pdcast train --config {cfg(m)} --run-dir {rd} --resume auto "
                            f"--set {root} --set train.steps={self.steps} --set seed={seed}")
         for tree, when, ckpts in self.eval_plan():
             ck = " ".join(f"--checkpoint {w(c)}" for c in ckpts)
-            out.append(f"pdcast eval --config configs/bench/pdcast.yaml --set data.root={w(self.trees[tree]['dir'])} "
+            out.append(f"pdcast eval --config {cfg('pdcast')} --set data.root={w(self.trees[tree]['dir'])} "
                        f"--out eval/{tree}/{when} {ck}")
         return out
 
@@ -463,10 +498,11 @@ class Bench:
         w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
         out = []
         for m, _, _ in PRETRAIN:
-            out.append(f"pdcast train --config configs/bench/{m}.yaml --run-dir runs/{m} --resume auto "
+            out.append(f"pdcast train --config {w(self.config(m))} --run-dir runs/{m} --resume auto "
                        f"--set data.root={w(self.trees['pretrain']['dir'])} --set train.steps={self.pre_steps[m]}")
         ck = [w(self.ckpt(m, self.pre_steps[m])) for m, _, _ in PRETRAIN]
-        out.append(f"python tools/pretrained_files.py --swin {ck[0]} --codeps {ck[1]} --out {w(self.pretrained)}")
+        tool = w(self.root / "tools" / "pretrained_files.py")
+        out.append(f"python {tool} --swin {ck[0]} --codeps {ck[1]} --out {w(self.pretrained)}")
         return out
 
     # ---- plots ----------------------------------------------------------------------------
@@ -517,13 +553,19 @@ SEEDED_ROWS = ["PDCast", "Oracle", LAST_SEEN]
 
 
 def mean_tree(trees):
-    """The element-wise mean of equally shaped nested dicts of numbers (eval horizon reports)."""
+    """The element-wise mean of equally shaped nested dicts of numbers (eval horizon reports);
+    a null (a class group with no segment) is left out, all-null stays null."""
     first = trees[0]
     if isinstance(first, dict):
         return {k: mean_tree([t[k] for t in trees]) for k in first if all(k in t for t in trees)}
-    if isinstance(first, (int, float)) and not isinstance(first, bool):
-        return sum(trees) / len(trees)
+    nums = [v for v in trees if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    if nums:
+        return sum(nums) / len(nums)
     return first
+
+
+def num(v):
+    return "–" if v is None else f"{v:.2f}"
 
 
 def loss_section(path):

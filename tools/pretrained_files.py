@@ -15,7 +15,13 @@ formats, so that the benchmark takes the import path a real user takes:
   of each config -> codeps.safetensors (all), codeps_decoders, codeps_pose, codeps_depth_head,
   codeps_panoptic.
 
-Usage: python tools/pretrained_files.py --swin CKPT --codeps CKPT --out DIR
+`--decoders-from swin` is the other reading of the issue (a Swin single-frame model for the
+decoders too): codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic then hold the
+Swin model's own decoders and PoseNet *and its adapter* (`adapter.*`, which CoDEPS has not, so
+no converter writes it: these four are written directly, in pdcast's names); codeps.safetensors
+still comes from the CoDEPS model. A diagnostic, not the benchmark's reading (docs/results.md).
+
+Usage: python tools/pretrained_files.py --swin CKPT --codeps CKPT --out DIR [--decoders-from codeps|swin]
 """
 import argparse
 import subprocess
@@ -97,7 +103,16 @@ def codeps_source(ckpt):
     return out
 
 
-def write_all(swin_ckpt, codeps_ckpt, out_dir):
+# --decoders-from swin: file -> the pdcast prefixes it holds
+SWIN_DECODER_FILES = {
+    "codeps_decoders.safetensors": ("adapter.", "depth_head.", "semantic_head.", "instance_head."),
+    "codeps_pose.safetensors": ("pose.",),
+    "codeps_depth_head.safetensors": ("adapter.", "depth_head."),
+    "codeps_panoptic.safetensors": ("adapter.", "semantic_head.", "instance_head."),
+}
+
+
+def write_all(swin_ckpt, codeps_ckpt, out_dir, decoders_from="codeps"):
     """Writes every pretrained file into out_dir (atomically, each through the converter)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -110,8 +125,14 @@ def write_all(swin_ckpt, codeps_ckpt, out_dir):
              "--output", out_dir / "swin_tiny.safetensors"], log)
     save(codeps_source(codeps_ckpt), src / "codeps_checkpoint.safetensors")
     for name, only in CODEPS_FILES.items():
+        if decoders_from == "swin" and name in SWIN_DECODER_FILES:
+            continue
         convert(["codeps", "--input", src / "codeps_checkpoint.safetensors", "--only", only,
                  "--output", out_dir / name], log)
+    if decoders_from == "swin":
+        own = {k[len("model."):]: v for k, v in model_tensors(swin_ckpt).items()}
+        for name, prefixes in SWIN_DECODER_FILES.items():
+            save({k: v for k, v in own.items() if k.startswith(prefixes)}, out_dir / name)
     for f in src.iterdir():  # the intermediate state dicts (as large as the files themselves)
         f.unlink()
     src.rmdir()
@@ -123,9 +144,11 @@ def main():
     p.add_argument("--swin", required=True, help="pdcast checkpoint of the Swin single-frame model")
     p.add_argument("--codeps", required=True, help="pdcast checkpoint of the CoDEPS single-frame model")
     p.add_argument("--out", required=True, help="directory for the pretrained files")
+    p.add_argument("--decoders-from", choices=["codeps", "swin"], default="codeps",
+                   help="the model the decoder and PoseNet files come from (default: codeps, the paper's)")
     a = p.parse_args()
     try:
-        for f in write_all(a.swin, a.codeps, a.out):
+        for f in write_all(a.swin, a.codeps, a.out, a.decoders_from):
             print(Path(a.out) / f)
     except Bad as e:
         print(f"error: {e}", file=sys.stderr)

@@ -1,11 +1,11 @@
-# Stage 0 of `make benchmark` (tools/benchmark.py): the single-frame Swin model whose parts stand
-# in for the paper's pretrained weights (§IV-A: Swin-T from ImageNet, the decoders and PoseNet
-# from CoDEPS), none of which exist here. The Oracle's architecture (Swin trunk, adapter, CoDEPS
-# decoders, PoseNet) trained on frame t alone (Δ = 0) of its own pretraining tree (another seed:
-# never the benchmark's validation sequences nor the second tree), with the paper's loss, then
-# written as the files `tools/convert_weights.py` writes for the real ones: swin_tiny
-# (encoder.*), codeps_decoders (adapter + decoders), codeps_pose (pose.*) and the
-# [Depth + PS](+) splits codeps_depth_head / codeps_panoptic (docs/results.md "Stage 0").
+# Stage 0 of `make benchmark` (tools/benchmark.py): the single-frame Swin model whose encoder
+# stands in for the paper's Swin-T ImageNet weights (§IV-A), which do not exist here. The
+# Oracle's architecture (Swin trunk, adapter, CoDEPS decoders, PoseNet) trained on frame t alone
+# (Δ = 0) of its own pretraining tree (another seed: never the benchmark's validation sequences
+# nor the second tree), with the benchmark's loss. Only its `encoder.*` is kept: written as a
+# plain Swin state dict and converted by `tools/convert_weights.py swin` into swin_tiny
+# (tools/pretrained_files.py); the decoders and PoseNet every model starts from come from the
+# CoDEPS model of configs/bench/pretrain_codeps.yaml (docs/results.md "Stage 0").
 # Photometric sources t±2: at 64×192 t±1 leaves the far field without parallax (docs/results.md,
 # "Self-supervised depth: the far field and the photometric sources").
 name: bench_pretrain_swin
