@@ -52,8 +52,8 @@ MODELS = [  # (config stem = model name, name in the paper's tables)
 FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
 SEEDED = ["pdcast", "oracle"]  # trained with seeds 0 and 1: PDCast and the Last-seen model
 PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
-    ("pretrain_swin", "Swin-T ImageNet weights (the encoder)", 500),
-    ("pretrain_codeps", "the CoDEPS checkpoint (ResNet-101, decoders, PoseNet)", 250),
+    ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 500),
+    ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 250),
 ]
 PAPER_SHARE = {"t+1": 92, "t+3": 81, "t+5": 72}  # PDCast PQ / Oracle PQ, KITTI-360, Tab. I
 LAST_SEEN = "Last seen frame"
@@ -398,7 +398,7 @@ class Bench:
         except OSError:
             pass
         t = self.trees
-        pre = ", ".join(f"configs/bench/{m}.yaml {self.pre_steps[m]} steps of batch 4 at Δ = 0 (for {what})"
+        pre = ", ".join(f"configs/bench/{m}.yaml {self.pre_steps[m]} steps of batch 4 at Δ = 0 (standing in for {what})"
                         for m, what, _ in PRETRAIN)
         return [
             f"- Report written {datetime.date.today().isoformat()} at commit `{self.commit()}`; the stages "
