@@ -98,15 +98,22 @@ class Bench:
         finally:
             if out:
                 out.close()
-        dt = time.time() - t0
-        self.timings.setdefault(stage, []).append(round(dt, 2))
-        self.timings.setdefault("_commit", {})[stage] = self.commit()
-        self.timings_path.write_text(json.dumps(self.timings, indent=1))
+        self.record(stage, time.time() - t0)
         if r.returncode != 0:
             tail = ""
             if log and Path(log).is_file():
                 tail = "\n" + "".join(Path(log).read_text().splitlines(True)[-15:])
             die(f"{stage} failed (exit {r.returncode}): {' '.join(cmd)}{tail}")
+
+    def record(self, stage, seconds):
+        """Adds a stage's wall time (and the commit it ran at) to timings.json."""
+        self.timings.setdefault(stage, []).append(round(seconds, 2))
+        self.timings.setdefault("_commit", {})[stage] = self.commit()
+        self.timings_path.write_text(json.dumps(self.timings, indent=1))
+
+    def rel(self, path):
+        """A path as the listed commands write it: relative to the work folder they run in."""
+        return os.path.relpath(path, self.work)
 
     def commit(self):
         c = git(self.root, "rev-parse", "--short", "HEAD")
@@ -158,9 +165,7 @@ class Bench:
             pretrained_files.write_all(ckpts[0], ckpts[1], self.pretrained)
         except pretrained_files.Bad as e:
             die(f"pretrained files: {e}")
-        self.timings.setdefault("pretrained files", []).append(round(time.time() - t0, 2))
-        self.timings.setdefault("_commit", {})["pretrained files"] = self.commit()
-        self.timings_path.write_text(json.dumps(self.timings, indent=1))
+        self.record("pretrained files", time.time() - t0)
 
     def expect(self, ckpt):
         """A training stage must leave the checkpoint of its step count (a run folder trained
@@ -472,7 +477,7 @@ class Bench:
         return L
 
     def commands_planned(self):
-        w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
+        w = self.rel
         cfg = lambda m: w(self.config(m))  # noqa: E731
         out = []
         for name, t in self.trees.items():
@@ -495,10 +500,10 @@ class Bench:
 
     def commands_pretrained(self):
         """Stage 0's commands, relative to the work folder (the last one writes the files)."""
-        w = lambda p: os.path.relpath(p, self.work)  # noqa: E731
+        w = self.rel
         out = []
         for m, _, _ in PRETRAIN:
-            out.append(f"pdcast train --config {w(self.config(m))} --run-dir runs/{m} --resume auto "
+            out.append(f"pdcast train --config {w(self.config(m))} --run-dir {w(self.ckpt(m, 0).parent)} --resume auto "
                        f"--set data.root={w(self.trees['pretrain']['dir'])} --set train.steps={self.pre_steps[m]}")
         ck = [w(self.ckpt(m, self.pre_steps[m])) for m, _, _ in PRETRAIN]
         tool = w(self.root / "tools" / "pretrained_files.py")

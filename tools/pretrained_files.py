@@ -29,6 +29,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+import convert_weights  # noqa: E402
 CONVERT = ROOT / "tools" / "convert_weights.py"
 # file -> `convert_weights.py codeps --only` (the commands in the headers of configs/*_kitti360.yaml)
 CODEPS_FILES = {
@@ -64,11 +66,11 @@ def model_tensors(path):
 
 
 def save(tensors, path):
-    from safetensors.torch import save_file
-
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp))
-    tmp.replace(path)
+    """Atomic write, the converter's own."""
+    try:
+        convert_weights.write_safetensors({k: v.contiguous() for k, v in tensors.items()}, str(path), {})
+    except convert_weights.ConvertError as e:
+        raise Bad(str(e)) from e
 
 
 def convert(args, log):
