@@ -87,9 +87,38 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         let path = work.join(format!("checkpoints/pretrained/{f}.safetensors"));
         assert!(path.is_file(), "{}", path.display());
     }
-    let convert = std::fs::read_to_string(work.join("checkpoints/pretrained/convert.log")).unwrap();
-    assert_eq!(convert.matches("convert codeps:").count(), 5, "{convert}");
+    // the benchmark's reading (`--decoders-from swin`): the Swin model's adapter, decoders and
+    // PoseNet make the decoder files, so only swin_tiny and codeps go through the converter
+    let pre = work.join("checkpoints/pretrained");
+    let convert = std::fs::read_to_string(pre.join("convert.log")).unwrap();
+    assert_eq!(convert.matches("convert codeps:").count(), 1, "{convert}");
     assert!(convert.contains("convert swin:"), "{convert}");
+    assert_eq!(
+        std::fs::read_to_string(pre.join("decoders_from.txt")).unwrap(),
+        "swin\n"
+    );
+    // the paper's reading: every CoDEPS file through the converter, from the CoDEPS model
+    let paper = dir.join("paper");
+    let out = Command::new(common::python())
+        .arg(common::repo("tools/pretrained_files.py"))
+        .arg("--swin")
+        .arg(work.join("runs/pretrain_swin/step-00000002.safetensors"))
+        .arg("--codeps")
+        .arg(work.join("runs/pretrain_codeps/step-00000002.safetensors"))
+        .arg("--out")
+        .arg(&paper)
+        .args(["--decoders-from", "codeps"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let convert = std::fs::read_to_string(paper.join("convert.log")).unwrap();
+    assert_eq!(convert.matches("convert codeps:").count(), 5, "{convert}");
+    for f in ["codeps_decoders", "codeps_pose", "codeps_depth_head", "codeps_panoptic"] {
+        let name = format!("{f}.safetensors");
+        let ours = std::fs::read(pre.join(&name)).unwrap();
+        let theirs = std::fs::read(paper.join(&name)).unwrap();
+        assert!(!ours.is_empty() && ours != theirs, "{f}: the same file from both models");
+    }
     for (model, line) in [
         (
             "pdcast",

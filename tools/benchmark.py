@@ -14,7 +14,10 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
    here): the single-frame Swin model (configs/bench/pretrain_swin.yaml) and the single-frame
    CoDEPS model (configs/bench/pretrain_codeps.yaml) trained on the pretraining tree, then
    exported by tools/pretrained_files.py through tools/convert_weights.py into the files the
-   real weights convert to (cached like a download);
+   real weights convert to (cached like a download). `--decoders-from` picks the model behind the
+   decoder and PoseNet files: `swin` (default, the simpler reading: the Swin model's adapter,
+   decoders and PoseNet, so no model starts behind a random adapter) or `codeps` (the paper's
+   reading: the CoDEPS model's, a new adapter in front); docs/results.md, "Stage 0", says why;
 3. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
    initialisation (`pdcast train --stop-at-step 0`: the pretrained files loaded) and its
    fine-tuning run (`train.steps` × BENCH_SCALE steps, the same for every model); PDCast and the
@@ -157,14 +160,17 @@ class Bench:
         ckpts = [self.ckpt(m, self.pre_steps[m]) for m, _, _ in PRETRAIN]
         files = [self.pretrained / f for f in pretrained_files.FILES]
         newest = max(c.stat().st_mtime for c in ckpts)
-        if all(f.is_file() and f.stat().st_mtime > newest for f in files):
+        reading = self.pretrained / "decoders_from.txt"
+        if (all(f.is_file() and f.stat().st_mtime > newest for f in files) and reading.is_file()
+                and reading.read_text().strip() == self.a.decoders_from):
             return
         print(f"benchmark: pretrained files: {' '.join(self.commands_pretrained()[-1:])}", flush=True)
         t0 = time.time()
         try:
-            pretrained_files.write_all(ckpts[0], ckpts[1], self.pretrained)
+            pretrained_files.write_all(ckpts[0], ckpts[1], self.pretrained, self.a.decoders_from)
         except pretrained_files.Bad as e:
             die(f"pretrained files: {e}")
+        reading.write_text(self.a.decoders_from + "\n")
         self.record("pretrained files", time.time() - t0)
 
     def expect(self, ckpt):
@@ -304,8 +310,9 @@ class Bench:
         L += ["### At initialisation (step 0, the pretrained files loaded), benchmark tree", ""]
         L += ["Every model starts from the stage-0 files. CoDEPS(+) starts as a copy of its own t+0 "
               "(its forecasting block ends in a zero-initialised convolution); PDCast's and "
-              "[Depth + PS](+)'s temporal modules pass frame t on (`temporal.init: copy`); the "
-              "Swin models' adapters are new, so their decoders start behind a random map.", ""]
+              "[Depth + PS](+)'s temporal modules pass frame t on (`temporal.init: copy`) and their "
+              "forecasters return it (`forecast.init: copy`), so they too start as their own t+0 "
+              "copy; " + self.adapter_words() + ".", ""]
         L += self.main_table(rows0, order, hs) + [""]
         L += ["### Checks (as measured)", ""] + [f"- {c}" for c in checks] + [""]
         self.plot_losses(fig_dir / "train_loss.png")
@@ -417,15 +424,18 @@ class Bench:
             "tree, only its train split used); default scene statistics.",
             f"- Stage 0, the paper's initialisation (§IV-A): {pre}, on the pretraining tree, "
             "written by tools/pretrained_files.py through tools/convert_weights.py as swin_tiny, codeps, "
-            "codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic.safetensors. Every model "
-            "loads them through the `model.init` blocks of its configs/*_kitti360.yaml: the Swin encoders "
-            "from the Swin model, the decoders and PoseNet from the CoDEPS model (the paper's reading), "
-            "CoDEPS(+) the whole CoDEPS model; the Swin models' adapters and every temporal and "
-            "forecasting module are new.",
+            "codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic.safetensors "
+            f"(`--decoders-from {self.a.decoders_from}`). Every model loads them through the `model.init` "
+            "blocks of its configs/*_kitti360.yaml: the Swin encoders from the Swin model, "
+            + ("the adapters, decoders and PoseNet from the Swin model too (the simpler reading)"
+               if self.a.decoders_from == "swin" else
+               "the decoders and PoseNet from the CoDEPS model (the paper's reading), the Swin models' "
+               "adapters new") +
+            ", CoDEPS(+) the whole CoDEPS model; every temporal and forecasting module is new.",
             f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
             "steps of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant; CoDEPS "
-            "decoders and PoseNet at full width in every model; `temporal.init: copy` for PDCast and "
-            "[Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
+            "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
+            "`forecast.init: copy` for PDCast and [Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
             "trained with seeds 0 and 1.",
             "- Loss: every model trains on the same loss, " + self.loss_line() + ".",
             "- Last seen frame: the Oracle's prediction of frame t (the last observed frame) copied to every "
@@ -433,6 +443,12 @@ class Bench:
             "copy is in the table \"Each model against its own t+0\". RMSE: median-scaled "
             "depth error in metres (self-supervised depth); PDC-Q and PQ in %.",
         ]
+
+    def adapter_words(self):
+        if self.a.decoders_from == "swin":
+            return ("the Swin models' adapters, decoders and PoseNet are the Swin single-frame model's "
+                    "(`--decoders-from swin`)")
+        return "the Swin models' adapters are new, so their decoders start behind a random map"
 
     def loss_line(self):
         """The loss section shared by configs/bench/*.yaml, in words (they must agree)."""
@@ -507,7 +523,8 @@ class Bench:
                        f"--set data.root={w(self.trees['pretrain']['dir'])} --set train.steps={self.pre_steps[m]}")
         ck = [w(self.ckpt(m, self.pre_steps[m])) for m, _, _ in PRETRAIN]
         tool = w(self.root / "tools" / "pretrained_files.py")
-        out.append(f"python {tool} --swin {ck[0]} --codeps {ck[1]} --out {w(self.pretrained)}")
+        out.append(f"python {tool} --swin {ck[0]} --codeps {ck[1]} --out {w(self.pretrained)} "
+                   f"--decoders-from {self.a.decoders_from}")
         return out
 
     # ---- plots ----------------------------------------------------------------------------
@@ -642,6 +659,9 @@ def main():
     p.add_argument("--work", default="checkpoints/benchmark", help="trees, runs, evals, timings")
     p.add_argument("--results", default="docs/results.md", help="page the report is written into")
     p.add_argument("--bin", default="target/release/pdcast")
+    p.add_argument("--decoders-from", choices=["swin", "codeps"], default="swin",
+                   help="stage-0 model behind the decoder and PoseNet files (default swin, the simpler "
+                        "reading; codeps = the paper's, with a new adapter)")
     p.add_argument("--limit", type=int, default=0, help="evaluate at most N anchors per tree (0 = all)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra config override for every train and eval (e.g. device=cpu)")

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """`make depth-study`: does self-supervised depth emerge on the benchmark's synthetic tree?
 
-Monodepth2's setting: the single-frame model of configs/bench/oracle.yaml trained on depth and
-pose only (panoptic loss weights 0, target frame t only, sources t±1, batch 4), in variants:
+Monodepth2's setting: the single-frame model of configs/bench/oracle.yaml, from random weights
+(its model.init blocks dropped), trained on depth and pose only (panoptic loss weights 0, target frame t only, sources t±1, batch 4), in variants:
 
 - posenet      the paper's path: PoseNet's poses (default disparity range 0.1..100 m);
 - exact        the tree's exact poses (`loss.photometric.poses: exact`), same range;
@@ -30,7 +30,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 import depth_far  # noqa: E402
+# From random weights, as every measurement in docs/results.md: the bench config's model.init
+# blocks name stage 0's files (`make benchmark`), which this study neither needs nor writes.
 COMMON = [
+    "model.init=[]",
     "data.horizons=[0]",
     "data.batch_size=4",
     "data.workers=1",

@@ -29,6 +29,9 @@ model:
     num_heads: [1, 2, 4, 8]
     drop_path_rate: 0.1
   forecast:
+    # an untrained forecaster returns F_t: the model starts as its own t+0 copy, like CoDEPS(+)
+    # (whose forecasting block ends in a zero-initialised convolution); docs/results.md "Stage 0"
+    init: copy
     embed_dim: 24
     num_heads: [1, 2, 4, 8]
 data:

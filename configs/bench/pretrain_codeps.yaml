@@ -17,7 +17,6 @@ data:
   resize: [64, 192]
   past_frames: 4
   horizons: [0]
-  photometric_offsets: [-2, 2]
   batch_size: 4
   workers: 2
   prefetch: 4

@@ -2,12 +2,15 @@
 # stands in for the paper's Swin-T ImageNet weights (§IV-A), which do not exist here. The
 # Oracle's architecture (Swin trunk, adapter, CoDEPS decoders, PoseNet) trained on frame t alone
 # (Δ = 0) of its own pretraining tree (another seed: never the benchmark's validation sequences
-# nor the second tree), with the benchmark's loss. Only its `encoder.*` is kept: written as a
-# plain Swin state dict and converted by `tools/convert_weights.py swin` into swin_tiny
-# (tools/pretrained_files.py); the decoders and PoseNet every model starts from come from the
-# CoDEPS model of configs/bench/pretrain_codeps.yaml (docs/results.md "Stage 0").
-# Photometric sources t±2: at 64×192 t±1 leaves the far field without parallax (docs/results.md,
-# "Self-supervised depth: the far field and the photometric sources").
+# nor the second tree), with the benchmark's loss. Its `encoder.*` is written as a plain Swin
+# state dict and converted by `tools/convert_weights.py swin` into swin_tiny; by default
+# (`--decoders-from swin`, the simpler reading) its adapter, decoders and PoseNet also make the
+# codeps_decoders / codeps_pose / codeps_depth_head / codeps_panoptic files the Swin models start
+# from (tools/pretrained_files.py); with `--decoders-from codeps` (the paper's reading) those come
+# from configs/bench/pretrain_codeps.yaml (docs/results.md "Stage 0").
+# Photometric sources t±1 (the default): t±2 gives the far field more parallax but only pays
+# after ~750 steps; in this stage's 500 it left depth at 3× the constant predictor's RMSE
+# (docs/results.md, "Stage 0").
 name: bench_pretrain_swin
 seed: 0
 device: auto
@@ -23,7 +26,6 @@ data:
   resize: [64, 192]
   past_frames: 4
   horizons: [0]
-  photometric_offsets: [-2, 2]
   batch_size: 4
   workers: 2
   prefetch: 4
