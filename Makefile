@@ -18,7 +18,7 @@ NPROC ?= 1
 TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
-.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark depth-study lint fmt doctor
+.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark protocol-study depth-study lint fmt doctor
 
 setup: $(STAMP)
 
@@ -97,6 +97,13 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 BENCH_SCALE ?= 1
 benchmark: build
 	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)
+
+# Item by item, what the loss and the fine-tuning choices do under the benchmark's protocol:
+# PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored
+# beside its Oracle (docs/results.md); resumable. VARIANTS=paper_ce,t0_weight2,... About 9
+# minutes a variant on 2 CPU cores.
+protocol-study: build
+	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS))
 
 # Does self-supervised depth emerge? Depth-and-pose-only runs of the single-frame model, scored
 # every 250 steps (docs/results.md); resumable. STEPS= (default 2000), VARIANTS=posenet,exact,...

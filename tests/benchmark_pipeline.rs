@@ -125,8 +125,9 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "init: checkpoints/pretrained/swin_tiny.safetensors -> `encoder.`: 177 tensors loaded",
         ),
         (
+            // the decoders' 120 tensors and, in this reading, the adapter's 10
             "oracle",
-            "init: checkpoints/pretrained/codeps_decoders.safetensors -> ``: 120 tensors loaded",
+            "init: checkpoints/pretrained/codeps_decoders.safetensors -> ``: 130 tensors loaded",
         ),
         (
             "codeps_plus",
@@ -260,7 +261,38 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = bench(&work, &results, &["--scale", "-1"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
-    // the work folder holds eight runs' checkpoints (about 6 GB): do not leave it behind
+    // `make protocol-study` on this work folder: two variants fine-tuned from the same files,
+    // scored beside the benchmark's Oracle; resumed, nothing is trained or scored again
+    let study = |variants: &str| {
+        Command::new(common::python())
+            .arg(common::repo("tools/protocol_study.py"))
+            .args(["--tiny", "--bin", env!("CARGO_BIN_EXE_pdcast"), "--variants", variants])
+            .arg("--work")
+            .arg(&work)
+            .output()
+            .expect("running tools/protocol_study.py")
+    };
+    let first = ok(&study("paper_ce_current,pretrained_lr0.1"));
+    for stage in ["check paper_ce_current", "train pretrained_lr0.1", "eval seed2 paper_ce_current"] {
+        assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
+    }
+    let table = std::fs::read_to_string(work.join("study/table.md")).unwrap();
+    for name in ["benchmark config", "paper_ce_current", "pretrained_lr0.1", "Last seen frame"] {
+        let r = row(&table, "second tree", name);
+        assert_eq!(r.len(), 9, "{name}: {table}");
+    }
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work.join("study/table.json")).unwrap())
+            .unwrap();
+    assert_eq!(t["bench"]["benchmark config"], j["horizons"]);
+    assert_eq!(t["bench"]["Last seen frame"], j["last_seen"]["horizons"]);
+    assert_ne!(t["bench"]["paper_ce_current"], j["horizons"]);
+    let again = ok(&study("paper_ce_current,pretrained_lr0.1"));
+    assert!(!again.contains("benchmark: train") && !again.contains("benchmark: eval"), "{again}");
+    let bad = study("no_such_variant");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));
+    // the work folder holds ten runs' checkpoints (about 7 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

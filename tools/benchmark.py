@@ -647,7 +647,7 @@ def git(root, *args):
         return "unknown"
 
 
-def main():
+def parser():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scale", type=float, default=float(os.environ.get("BENCH_SCALE", "1")),
                    help="multiplies the training steps, pretraining included (BENCH_SCALE; default 1 = the "
@@ -667,12 +667,20 @@ def main():
                    help="extra config override for every train and eval (e.g. device=cpu)")
     p.add_argument("--tiny", action="store_true",
                    help="a few steps on tiny trees: the pipeline check of `make test`")
-    a = p.parse_args()
+    return p
+
+
+def checked(a):
+    """The parsed arguments, validated, with --tiny applied."""
     if not (a.scale > 0 and math.isfinite(a.scale)):
         die(f"BENCH_SCALE {a.scale}: must be a positive number")
     if a.tiny:
         a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 12
-    b = Bench(a)
+    return a
+
+
+def main():
+    b = Bench(checked(parser().parse_args()))
     b.gen_data()
     b.pretrain()
     b.train()

@@ -1,0 +1,133 @@
+#!/usr/bin/env python3
+"""`make protocol-study`: the loss and fine-tuning choices under the benchmark's protocol.
+
+Runs on a finished `make benchmark` work folder, with its trees, its stage-0 files and its
+seed-0 Oracle (whose frame-t prediction is the Last-seen row). PDCast of configs/bench/pdcast.yaml
+is fine-tuned again from the same files, the same number of steps, seed 0, with one change each:
+
+- paper_ce          the paper's bootstrapped cross-entropy (hardest 20 %) at every horizon;
+- paper_ce_current  the same, mined at Δ = 0 only (`hard_pixel_mining.horizons: current`);
+- t0_weight2        horizon weights 2, 1, 1, 1 (the reading of frame t counts twice);
+- temporal_default  a random temporal module (`temporal.init: default`, not `copy`);
+- forecast_default  a forecaster with tch's default init (`forecast.init: default`, not `copy`);
+- pretrained_lr0.1  the learning rate × 0.1 for the parts stage 0 gave (encoder, adapter,
+                    decoders, PoseNet); the temporal module and the forecaster at the full rate.
+
+Each is scored on the held-out sequences of both trees beside the benchmark's Oracle. Resumable:
+finished runs and scored runs are skipped, runs not started from the current stage-0 files are
+trained again, and every variant's keys are checked (`pdcast check-data`) before anything
+trains. Writes WORK/study/table.md and table.json after each variant.
+
+Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--limit N] [--tiny]
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import benchmark  # noqa: E402
+
+PRETRAINED = ["encoder.", "adapter.", "depth_head.", "semantic_head.", "instance_head.", "pose."]
+VARIANTS = {
+    "paper_ce": ["loss.hard_pixel_mining.top_k_ratio=0.2"],
+    "paper_ce_current": ["loss.hard_pixel_mining.top_k_ratio=0.2",
+                         "loss.hard_pixel_mining.horizons=current"],
+    "t0_weight2": ["loss.horizon_weights=[2,1,1,1]"],
+    "temporal_default": ["model.temporal.init=default"],
+    "forecast_default": ["model.forecast.init=default"],
+    "pretrained_lr0.1": ["optim.groups=[" + ",".join(f"{{prefix: {p}, lr_mult: 0.1}}" for p in PRETRAINED) + "]"],
+}
+HS = ["t+0", "t+1", "t+3", "t+5"]
+TREES = {"bench": "benchmark tree", "seed2": "second tree"}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--work", default="checkpoints/benchmark", help="the benchmark's work folder")
+    p.add_argument("--bin", default="target/release/pdcast")
+    p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument("--limit", type=int, default=0, help="score at most N anchors per tree (0 = all)")
+    p.add_argument("--tiny", action="store_true", help="the benchmark's --tiny scale (for tests)")
+    a = p.parse_args()
+    names = a.variants.split(",")
+    for v in names:
+        if v not in VARIANTS:
+            benchmark.die(f"--variants: unknown variant `{v}` (known: {', '.join(VARIANTS)})")
+    args = ["--work", a.work, "--bin", a.bin, "--limit", str(a.limit)] + (["--tiny"] if a.tiny else [])
+    b = benchmark.Bench(benchmark.checked(benchmark.parser().parse_args(args)))
+    study = b.work / "study"
+    study.mkdir(exist_ok=True)
+    b.timings_path, b.timings = study / "timings.json", {}  # not the benchmark's own timings
+    oracle = b.ckpt("oracle", b.steps)
+    for need in [oracle, *(b.pretrained / f for f in benchmark.pretrained_files.FILES)]:
+        if not need.is_file():
+            benchmark.die(f"{need}: missing; run `make benchmark` (or tools/benchmark.py with the same "
+                          "--work) first")
+    for v in names:  # every variant's keys checked before anything trains
+        b.run(f"check {v}", ["check-data", "--config", b.config("pdcast"), *b.sets("bench"), *sets(v)],
+              log=study / "check.log")
+    table = {tree: {} for tree in TREES}
+    for tree in TREES:  # the benchmark's own seed-0 PDCast, as the reference row
+        mj = b.work / "eval" / tree / "final" / "metrics.json"
+        if mj.is_file():
+            table[tree]["benchmark config"] = json.loads(mj.read_text())["horizons"]
+    done = []
+    for v in names:
+        final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
+        if not final.is_file():
+            b.fresh(final.parent)
+            b.run(f"train {v}", ["train", "--config", b.config("pdcast"), "--run-dir", final.parent,
+                                 "--resume", "auto", *b.sets("bench"), "--set", f"train.steps={b.steps}",
+                                 *sets(v)],
+                  log=study / "runs" / f"{v}.log")
+            b.expect(final)
+        newest = max(final.stat().st_mtime, oracle.stat().st_mtime)
+        for tree in TREES:
+            out = study / "eval" / tree / v
+            mj = out / "metrics.json"
+            if not (mj.is_file() and mj.stat().st_mtime > newest):
+                out.mkdir(parents=True, exist_ok=True)
+                extra = ["--limit", a.limit] if a.limit else []
+                b.run(f"eval {tree} {v}", ["eval", "--config", b.config("pdcast"), "--out", out,
+                                           *b.sets(tree), "--checkpoint", final, "--checkpoint", oracle,
+                                           *extra], log=out.parent / f"{v}.log")
+            j = json.loads(mj.read_text())
+            table[tree][v] = j["horizons"]
+            table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]
+        done.append(v)  # the tables after every variant, so a stopped study still shows its runs
+        write(study / "table.json", json.dumps(table, indent=1) + "\n")
+        write(study / "table.md", "\n".join(lines(table, done, b.steps)) + "\n")
+    print(f"protocol-study: wrote {study / 'table.md'}")
+
+
+def write(path, text):
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def sets(variant):
+    return [x for kv in VARIANTS[variant] for x in ("--set", kv)]
+
+
+def lines(table, names, steps):
+    L = []
+    for tree, label in TREES.items():
+        rows = table[tree]
+        order = [n for n in ["benchmark config", *names, benchmark.LAST_SEEN] if n in rows]
+        L += [f"PDCast after {steps} fine-tuning steps (seed 0), held-out sequences of the {label}:", "",
+              "| run | PQ t+0 | PQ t+1 | PQ t+3 | PQ t+5 | PDC-Q t+1 | PDC-Q t+3 | PDC-Q t+5 | "
+              "PQ t+1 − last seen |", "|---|" + "---:|" * 8]
+        last = rows[benchmark.LAST_SEEN]
+        for n in order:
+            r = rows[n]
+            cells = [f"{r[h]['pq']:.2f}" for h in HS] + [f"{r[h]['pdcq']:.2f}" for h in HS[1:]]
+            cells.append("" if n == benchmark.LAST_SEEN else f"{r['t+1']['pq'] - last['t+1']['pq']:+.2f}")
+            L.append(f"| {n} | " + " | ".join(cells) + " |")
+        L.append("")
+    return L
+
+
+if __name__ == "__main__":
+    main()
