@@ -110,14 +110,26 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         .args(["--decoders-from", "codeps"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let convert = std::fs::read_to_string(paper.join("convert.log")).unwrap();
     assert_eq!(convert.matches("convert codeps:").count(), 5, "{convert}");
-    for f in ["codeps_decoders", "codeps_pose", "codeps_depth_head", "codeps_panoptic"] {
+    for f in [
+        "codeps_decoders",
+        "codeps_pose",
+        "codeps_depth_head",
+        "codeps_panoptic",
+    ] {
         let name = format!("{f}.safetensors");
         let ours = std::fs::read(pre.join(&name)).unwrap();
         let theirs = std::fs::read(paper.join(&name)).unwrap();
-        assert!(!ours.is_empty() && ours != theirs, "{f}: the same file from both models");
+        assert!(
+            !ours.is_empty() && ours != theirs,
+            "{f}: the same file from both models"
+        );
     }
     for (model, line) in [
         (
@@ -266,18 +278,33 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let study = |variants: &str| {
         Command::new(common::python())
             .arg(common::repo("tools/protocol_study.py"))
-            .args(["--tiny", "--bin", env!("CARGO_BIN_EXE_pdcast"), "--variants", variants])
+            .args([
+                "--tiny",
+                "--bin",
+                env!("CARGO_BIN_EXE_pdcast"),
+                "--variants",
+                variants,
+            ])
             .arg("--work")
             .arg(&work)
             .output()
             .expect("running tools/protocol_study.py")
     };
     let first = ok(&study("paper_ce_current,pretrained_lr0.1"));
-    for stage in ["check paper_ce_current", "train pretrained_lr0.1", "eval seed2 paper_ce_current"] {
+    for stage in [
+        "check paper_ce_current",
+        "train pretrained_lr0.1",
+        "eval seed2 paper_ce_current",
+    ] {
         assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
     }
     let table = std::fs::read_to_string(work.join("study/table.md")).unwrap();
-    for name in ["benchmark config", "paper_ce_current", "pretrained_lr0.1", "Last seen frame"] {
+    for name in [
+        "benchmark config",
+        "paper_ce_current",
+        "pretrained_lr0.1",
+        "Last seen frame",
+    ] {
         let r = row(&table, "second tree", name);
         assert_eq!(r.len(), 9, "{name}: {table}");
     }
@@ -288,7 +315,10 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     assert_eq!(t["bench"]["Last seen frame"], j["last_seen"]["horizons"]);
     assert_ne!(t["bench"]["paper_ce_current"], j["horizons"]);
     let again = ok(&study("paper_ce_current,pretrained_lr0.1"));
-    assert!(!again.contains("benchmark: train") && !again.contains("benchmark: eval"), "{again}");
+    assert!(
+        !again.contains("benchmark: train") && !again.contains("benchmark: eval"),
+        "{again}"
+    );
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));
