@@ -92,8 +92,8 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # pretrained weights stood in for by single-frame models trained on their own tree and written
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
 # configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with two
-# seeds); eval, tables and plots; resumable (run it again after an interruption). About 80
-# minutes on 2 CPU cores after the build; BENCH_SCALE=N trains N times longer.
+# seeds); eval, tables and plots; resumable (run it again after an interruption). About 60
+# minutes on 2 CPU cores after the build, run alone; BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 benchmark: build
 	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)
