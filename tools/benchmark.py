@@ -58,6 +58,11 @@ PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1
     ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 500),
     ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 250),
 ]
+READING = {  # --decoders-from: where the Swin models' adapters, decoders and PoseNet come from
+    "swin": "the Swin models' adapters, decoders and PoseNet from the Swin model too (the simpler reading)",
+    "codeps": "the decoders and PoseNet from the CoDEPS model (the paper's reading), the Swin models' "
+              "adapters new, so their decoders start behind a random map",
+}
 PAPER_SHARE = {"t+1": 92, "t+3": 81, "t+5": 72}  # PDCast PQ / Oracle PQ, KITTI-360, Tab. I
 LAST_SEEN = "Last seen frame"
 BEGIN, END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
@@ -160,9 +165,8 @@ class Bench:
         ckpts = [self.ckpt(m, self.pre_steps[m]) for m, _, _ in PRETRAIN]
         files = [self.pretrained / f for f in pretrained_files.FILES]
         newest = max(c.stat().st_mtime for c in ckpts)
-        reading = self.pretrained / "decoders_from.txt"
-        if (all(f.is_file() and f.stat().st_mtime > newest for f in files) and reading.is_file()
-                and reading.read_text().strip() == self.a.decoders_from):
+        if (all(f.is_file() and f.stat().st_mtime > newest for f in files)
+                and pretrained_files.decoders_from(self.pretrained) == self.a.decoders_from):
             return
         print(f"benchmark: pretrained files: {' '.join(self.commands_pretrained()[-1:])}", flush=True)
         t0 = time.time()
@@ -170,7 +174,6 @@ class Bench:
             pretrained_files.write_all(ckpts[0], ckpts[1], self.pretrained, self.a.decoders_from)
         except pretrained_files.Bad as e:
             die(f"pretrained files: {e}")
-        reading.write_text(self.a.decoders_from + "\n")
         self.record("pretrained files", time.time() - t0)
 
     def expect(self, ckpt):
@@ -211,15 +214,19 @@ class Bench:
                          log=self.work / "runs" / f"{model}-init.log")
             for seed in (0, 1) if model in SEEDED else (0,):
                 final = self.ckpt(model, self.steps, seed=seed)
-                self.fresh(final.parent)
-                if final.is_file():
-                    continue
                 tag = "" if seed == 0 else f" seed{seed}"
-                self.run(f"train {model}{tag}", ["train", "--config", self.config(model), "--run-dir",
-                                                 final.parent, "--resume", "auto", *self.sets("bench"),
-                                                 "--set", f"train.steps={self.steps}", "--set", f"seed={seed}"],
-                         log=self.work / "runs" / f"{final.parent.name}.log")
-                self.expect(final)
+                self.fine_tune(f"train {model}{tag}", model, final, ["--set", f"seed={seed}"],
+                               self.work / "runs" / f"{final.parent.name}.log")
+
+    def fine_tune(self, stage, model, final, extra, log):
+        """One fine-tuning run on the benchmark tree from the pretrained files, `extra` set on
+        top of configs/bench/MODEL.yaml; skipped when `final` is there and started from them."""
+        self.fresh(final.parent)
+        if final.is_file():
+            return
+        self.run(stage, ["train", "--config", self.config(model), "--run-dir", final.parent, "--resume",
+                         "auto", *self.sets("bench"), "--set", f"train.steps={self.steps}", *extra], log=log)
+        self.expect(final)
 
     def eval_plan(self):
         """(tree, when, checkpoints): PDCast first; the seed-1 pair apart, so that its Oracle
@@ -233,10 +240,13 @@ class Bench:
 
     def evaluate(self):
         for tree, when, ckpts in self.eval_plan():
-            out = self.work / "eval" / tree / when
-            mj = out / "metrics.json"
-            if mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts):
-                continue
+            self.score(tree, when, ckpts, self.work / "eval" / tree / when)
+
+    def score(self, tree, when, ckpts, out):
+        """`pdcast eval` of ckpts (PDCast's first) on a tree's validation split into out, unless
+        its metrics.json is newer than every checkpoint; returns that metrics.json, parsed."""
+        mj = out / "metrics.json"
+        if not (mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
             args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree)]
             for c in ckpts:
                 args += ["--checkpoint", c]
@@ -244,6 +254,7 @@ class Bench:
                 args += ["--limit", self.a.limit]
             out.mkdir(parents=True, exist_ok=True)
             self.run(f"eval {tree} {when}", args, log=out.parent / f"{when}.log")
+        return json.loads(mj.read_text())
 
     # ---- the report -----------------------------------------------------------------------
     def rows(self, tree, when):
@@ -312,7 +323,7 @@ class Bench:
               "(its forecasting block ends in a zero-initialised convolution); PDCast's and "
               "[Depth + PS](+)'s temporal modules pass frame t on (`temporal.init: copy`) and their "
               "forecasters return it (`forecast.init: copy`), so they too start as their own t+0 "
-              "copy; " + self.adapter_words() + ".", ""]
+              f"copy; {READING[self.a.decoders_from]}.", ""]
         L += self.main_table(rows0, order, hs) + [""]
         L += ["### Checks (as measured)", ""] + [f"- {c}" for c in checks] + [""]
         self.plot_losses(fig_dir / "train_loss.png")
@@ -427,11 +438,8 @@ class Bench:
             "codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic.safetensors "
             f"(`--decoders-from {self.a.decoders_from}`). Every model loads them through the `model.init` "
             "blocks of its configs/*_kitti360.yaml: the Swin encoders from the Swin model, "
-            + ("the adapters, decoders and PoseNet from the Swin model too (the simpler reading)"
-               if self.a.decoders_from == "swin" else
-               "the decoders and PoseNet from the CoDEPS model (the paper's reading), the Swin models' "
-               "adapters new") +
-            ", CoDEPS(+) the whole CoDEPS model; every temporal and forecasting module is new.",
+            f"{READING[self.a.decoders_from]}, CoDEPS(+) the whole CoDEPS model; every temporal and "
+            "forecasting module is new.",
             f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
             "steps of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant; CoDEPS "
             "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
@@ -443,12 +451,6 @@ class Bench:
             "copy is in the table \"Each model against its own t+0\". RMSE: median-scaled "
             "depth error in metres (self-supervised depth); PDC-Q and PQ in %.",
         ]
-
-    def adapter_words(self):
-        if self.a.decoders_from == "swin":
-            return ("the Swin models' adapters, decoders and PoseNet are the Swin single-frame model's "
-                    "(`--decoders-from swin`)")
-        return "the Swin models' adapters are new, so their decoders start behind a random map"
 
     def loss_line(self):
         """The loss section shared by configs/bench/*.yaml, in words (they must agree)."""

@@ -2,7 +2,8 @@
 """`make depth-study`: does self-supervised depth emerge on the benchmark's synthetic tree?
 
 Monodepth2's setting: the single-frame model of configs/bench/oracle.yaml, from random weights
-(its model.init blocks dropped), trained on depth and pose only (panoptic loss weights 0, target frame t only, sources t±1, batch 4), in variants:
+(its model.init blocks dropped), trained on depth and pose only (panoptic loss weights 0, target
+frame t only, sources t±1, batch 4), in variants:
 
 - posenet      the paper's path: PoseNet's poses (default disparity range 0.1..100 m);
 - exact        the tree's exact poses (`loss.photometric.poses: exact`), same range;

@@ -41,6 +41,7 @@ CODEPS_FILES = {
     "codeps_panoptic.safetensors": "semantic_head,instance_head",
 }
 FILES = ["swin_tiny.safetensors", *CODEPS_FILES]
+READING_FILE = "decoders_from.txt"  # which model the decoder files came from, written last
 # pdcast name prefix -> CoDEPS module prefix (the reverse of convert_weights.CODEPS_MODULES)
 TO_CODEPS = [
     ("model.pose.encoder.", "backbone_pose_sflow.encoder."),
@@ -138,7 +139,14 @@ def write_all(swin_ckpt, codeps_ckpt, out_dir, decoders_from="codeps"):
     for f in src.iterdir():  # the intermediate state dicts (as large as the files themselves)
         f.unlink()
     src.rmdir()
+    (out_dir / READING_FILE).write_text(decoders_from + "\n")
     return FILES
+
+
+def decoders_from(out_dir):
+    """The --decoders-from that last wrote out_dir's files (None if unrecorded)."""
+    path = Path(out_dir) / READING_FILE
+    return path.read_text().strip() if path.is_file() else None
 
 
 def main():

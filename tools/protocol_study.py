@@ -75,24 +75,9 @@ def main():
     done = []
     for v in names:
         final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
-        if not final.is_file():
-            b.fresh(final.parent)
-            b.run(f"train {v}", ["train", "--config", b.config("pdcast"), "--run-dir", final.parent,
-                                 "--resume", "auto", *b.sets("bench"), "--set", f"train.steps={b.steps}",
-                                 *sets(v)],
-                  log=study / "runs" / f"{v}.log")
-            b.expect(final)
-        newest = max(final.stat().st_mtime, oracle.stat().st_mtime)
+        b.fine_tune(f"train {v}", "pdcast", final, sets(v), study / "runs" / f"{v}.log")
         for tree in TREES:
-            out = study / "eval" / tree / v
-            mj = out / "metrics.json"
-            if not (mj.is_file() and mj.stat().st_mtime > newest):
-                out.mkdir(parents=True, exist_ok=True)
-                extra = ["--limit", a.limit] if a.limit else []
-                b.run(f"eval {tree} {v}", ["eval", "--config", b.config("pdcast"), "--out", out,
-                                           *b.sets(tree), "--checkpoint", final, "--checkpoint", oracle,
-                                           *extra], log=out.parent / f"{v}.log")
-            j = json.loads(mj.read_text())
+            j = b.score(tree, v, [final, oracle], study / "eval" / tree / v)
             table[tree][v] = j["horizons"]
             table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]
         done.append(v)  # the tables after every variant, so a stopped study still shows its runs
