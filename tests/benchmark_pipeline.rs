@@ -231,6 +231,31 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "{h}: {cell}"
         );
     }
+    // step 0: PDCast and [Depth + PS](+) start as the Oracle's reading of frame t (their
+    // temporal modules pass the newest frame on exactly, their forecasters return it)
+    let j0: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("eval/bench/init/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    let t0 = |v: &serde_json::Value, k: &str| -> f64 {
+        let h = &v["horizons"]["t+0"];
+        if k == "rmse" {
+            h["depth"]["rmse"].as_f64().unwrap()
+        } else {
+            h[k].as_f64().unwrap()
+        }
+    };
+    let oracle0 = &j0["rows"][2];
+    assert_eq!(oracle0["model"], "oracle");
+    for (name, v) in [("pdcast", &j0), ("depth_ps_plus", &j0["rows"][1])] {
+        for k in ["pq", "pdcq", "rmse"] {
+            let (a, b) = (t0(v, k), t0(oracle0, k));
+            assert!(
+                (a - b).abs() <= 0.01 * b.abs().max(1.0),
+                "{name} step 0 t+0 {k}: {a} vs {b}"
+            );
+        }
+    }
     // seed 1 is another run (new parts' init, data order), not a copy of seed 0
     assert_ne!(j["horizons"], j1["horizons"]);
     assert_ne!(j["last_seen"]["horizons"], j1["last_seen"]["horizons"]);

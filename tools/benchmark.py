@@ -654,7 +654,7 @@ def parser():
     p.add_argument("--scale", type=float, default=float(os.environ.get("BENCH_SCALE", "1")),
                    help="multiplies the training steps, pretraining included (BENCH_SCALE; default 1 = the "
                         "100-minute CPU run)")
-    p.add_argument("--steps-base", type=int, default=150, help="fine-tuning steps at scale 1")
+    p.add_argument("--steps-base", type=int, default=250, help="fine-tuning steps at scale 1")
     p.add_argument("--sequences", type=int, default=10)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--seed", type=int, default=11, help="benchmark tree seed (the second tree: +1)")

@@ -36,7 +36,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 150
+  steps: 250
   checkpoint_every: 50
   keep_last: 1
   keep_best: false

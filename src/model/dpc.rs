@@ -124,6 +124,13 @@ impl Dpc {
 }
 
 impl Dpc {
+    /// Make the cell output exact zeros (the projection's BN affine zeroed; leaky ReLU(0) = 0)
+    /// while every layer stays trainable: the projection's BN weight gets a gradient at once,
+    /// the layers before it from the first update on.
+    pub fn zero_output(&self) {
+        self.conv.bn.zero_affine();
+    }
+
     /// The five unit outputs `[B, branch, H, W]`, in module order (before the projection).
     fn unit_outputs(&self, x: &Tensor, train: bool) -> Vec<Tensor> {
         let mut outs: Vec<Tensor> = Vec::with_capacity(5);

@@ -65,7 +65,7 @@ impl ForecastScale {
         let proj_out = nn::linear(&p / "proj_out", e + c, c, Default::default());
         if cfg.init == ForecastInit::Copy {
             // input cat[swin (E), F_t (C)] -> F_t
-            crate::model::layers::select_input_init(&proj_out, e);
+            crate::model::layers::select_input_init(&proj_out, e, 1.0);
         }
         Self {
             proj_in: nn::linear(&p / "proj_in", c, e, Default::default()),

@@ -183,16 +183,16 @@ impl ModuleT for SeparableConvBnRelu {
     }
 }
 
-/// Initialise `l` (`out` = C outputs) to pass on the C inputs starting at `start` unchanged:
-/// weight zero except the identity on those columns, bias zero. A module whose output layer
-/// this is starts as a copy of that part of its input.
-pub fn select_input_init(l: &nn::Linear, start: i64) {
+/// Initialise `l` (`out` = C outputs) to pass on the C inputs starting at `start`, times `gain`:
+/// weight zero except `gain`·identity on those columns, bias zero. A module whose output layer
+/// this is starts as a (scaled) copy of that part of its input.
+pub fn select_input_init(l: &nn::Linear, start: i64, gain: f64) {
     tch::no_grad(|| {
         let mut w = l.ws.shallow_clone();
         let c = w.size()[0];
         let _ = w.zero_();
         w.narrow(1, start, c)
-            .copy_(&Tensor::eye(c, (w.kind(), w.device())));
+            .copy_(&(Tensor::eye(c, (w.kind(), w.device())) * gain));
         if let Some(b) = &l.bs {
             let _ = b.shallow_clone().zero_();
         }

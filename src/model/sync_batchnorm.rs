@@ -77,6 +77,16 @@ impl BatchNorm {
         }
     }
 
+    /// Zero the affine weight and bias, so the layer outputs exact zeros in training and in
+    /// evaluation alike (the zero-init last BN of Goyal et al.); the weight still gets a gradient.
+    pub fn zero_affine(&self) {
+        tch::no_grad(|| {
+            for t in [&self.bn.ws, &self.bn.bs].into_iter().flatten() {
+                let _ = t.shallow_clone().zero_();
+            }
+        });
+    }
+
     /// Training-mode forward over the global batch; see the module doc.
     fn forward_sync(&self, x_in: &Tensor, group: Option<&ProcessGroup>) -> Tensor {
         let x = &x_in.to_kind(Kind::Float);

@@ -27,10 +27,12 @@ pub struct TemporalConfig {
     /// docs/architecture.md)
     pub dpc_branch_mult: f64,
     /// initialisation (the paper gives none): `default` = random (timm's Swin init, tch's
-    /// Kaiming-uniform reduction); `copy` = the module starts as the newest frame's features
-    /// normalised per position: Swin blocks with zeroed residual branches and a merge reduction
-    /// that selects the F_t half, so an untrained module passes F_t on as the Oracle's encoder
-    /// output reaches its decoders
+    /// Kaiming-uniform reduction); `copy` = the module starts as the newest frame's features:
+    /// the DPC's output zeroed (its projection's BN affine), Swin blocks with zeroed residual
+    /// branches, and a merge reduction that selects the F_t half scaled by 1/√2, which undoes
+    /// the merge LayerNorm exactly when F_t is normalised per position (the encoder's output
+    /// norms at weight 1, bias 0, as after loading a Swin-T file, which has none): an untrained
+    /// module then passes on F_t as the Oracle's encoder output reaches its decoders
     pub init: TemporalInit,
 }
 
@@ -87,11 +89,19 @@ impl TemporalScale {
             },
         );
         if cfg.init == TemporalInit::Copy {
+            // context = 0 exactly; the Swin blocks are identities
+            dpc.zero_output();
             for b in &blocks {
                 b.zero_residual_branches();
             }
-            // input LN(cat[context (C), F_t (C)]) -> its F_t half
-            crate::model::layers::select_input_init(&merge_reduction, c);
+            // For z = cat[0, F_t] with F_t normalised per position (mean 0, variance 1, as the
+            // encoder's output norms leave it at their initial weight 1, bias 0), LN_2C(z) is
+            // cat[0, √2·F_t]: the reduction takes that half times 1/√2 and returns F_t itself
+            crate::model::layers::select_input_init(
+                &merge_reduction,
+                c,
+                std::f64::consts::FRAC_1_SQRT_2,
+            );
         }
         Self {
             dpc,
@@ -158,6 +168,7 @@ impl TemporalModule {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tch::nn::OptimizerConfig;
     use tch::{Device, Kind};
 
     #[test]
@@ -186,29 +197,48 @@ mod tests {
     }
 
     #[test]
-    fn copy_init_passes_the_normalised_current_frame() {
+    fn copy_init_passes_the_current_frame_on_exactly() {
+        tch::manual_seed(3);
         let vs = nn::VarStore::new(Device::Cpu);
         let cfg = TemporalConfig {
             init: TemporalInit::Copy,
             ..Default::default()
         };
         let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
-        let f = Tensor::randn([2, 4, 8, 5, 9], (Kind::Float, Device::Cpu));
-        let y = m.forward_t(&f, false);
-        // the merge LayerNorm over cat[context, F_t] (weight 1, bias 0), its F_t half
-        let ctx = m
-            .dpc
-            .forward_t(&f.narrow(1, 0, 3).reshape([2, 24, 5, 9]), false);
-        let (x, h, w) = nchw_to_tokens(&Tensor::cat(&[ctx, f.select(1, 3)], 1));
-        let want = tokens_to_nchw(&m.merge_norm.forward(&x).narrow(2, 8, 8), h, w);
-        let d = (&y - &want).abs().max().double_value(&[]);
-        assert!(d < 1e-5, "{d}");
-        // trainable: every parameter of the blocks and the reduction gets a gradient
-        let loss = m.forward_t(&f, true).pow_tensor_scalar(2).sum(Kind::Float);
+        // as the encoder's output norms leave them (weight 1, bias 0): per position, over C
+        let raw = Tensor::randn([2, 4, 8, 5, 9], (Kind::Float, Device::Cpu)) * 3.0 + 1.0;
+        let f = raw
+            .permute([0, 1, 3, 4, 2])
+            .layer_norm([8], None::<Tensor>, None::<Tensor>, 1e-5, false)
+            .permute([0, 1, 4, 2, 3]);
+        for train in [false, true] {
+            let y = m.forward_t(&f, train);
+            let d = (&y - f.select(1, 3)).abs().max().double_value(&[]);
+            assert!(d < 1e-4, "train {train}: {d}");
+        }
+        // trainable: the context's last BN, the blocks and the reduction get a gradient now,
+        // the rest of the DPC after the first update
+        let mut opt = nn::Adam::default().build(&vs, 1e-3).unwrap();
+        let target = Tensor::randn([2, 8, 5, 9], (Kind::Float, Device::Cpu));
+        let loss = (m.forward_t(&f, true) - &target)
+            .pow_tensor_scalar(2)
+            .sum(Kind::Float);
+        opt.zero_grad();
         loss.backward();
-        let g = vs.variables()["merge.reduction.weight"].grad();
+        let vars = vs.variables();
+        let grad = |k: &str| vars[k].grad().abs().sum(Kind::Float).double_value(&[]);
+        assert!(grad("dpc.conv.bn.weight") > 0.0);
+        assert!(grad("blocks.0.mlp.fc2.weight") > 0.0);
+        assert!(grad("merge.reduction.weight") > 0.0);
+        assert_eq!(grad("dpc.convs.0.pointwise_conv.conv.weight"), 0.0);
+        opt.step();
+        let loss = (m.forward_t(&f, true) - &target)
+            .pow_tensor_scalar(2)
+            .sum(Kind::Float);
+        opt.zero_grad();
+        loss.backward();
+        assert!(grad("dpc.convs.0.pointwise_conv.conv.weight") > 0.0);
+        let g = vars["merge.reduction.weight"].grad();
         assert!(g.narrow(1, 0, 8).abs().sum(Kind::Float).double_value(&[]) > 0.0);
-        let g = vs.variables()["blocks.0.mlp.fc2.weight"].grad();
-        assert!(g.abs().sum(Kind::Float).double_value(&[]) > 0.0);
     }
 }
