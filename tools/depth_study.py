@@ -9,7 +9,10 @@ frame t only, sources t±1, batch 4), in variants:
 - exact        the tree's exact poses (`loss.photometric.poses: exact`), same range;
 - exact_min2   exact poses, `model.depth_decoder.min_depth: 2` (initial depth ≈ 3.9 m, not 0.2 m);
 - posenet_min2 PoseNet's poses with that range;
-- *_pm2, *_pm3 the same with photometric sources t±2 / t±3 instead of t±1 (2× / 3× the parallax).
+- *_pm2, *_pm3 the same with photometric sources t±2 / t±3 instead of t±1 (2× / 3× the parallax);
+- posenet_panoptic the paper's path with the panoptic terms back at the paper's weights (semantic 1,
+               centre 10, offset 0.1): stage 0's loss, on this tree, to tell the panoptic terms'
+               effect on depth from the tree's.
 
 Every `--every` steps a checkpoint is kept and scored on the validation split at t+0 (median-
 scaled RMSE, Abs Rel, δ<1.25 on `--limit` samples), beside a step-0 model (a near-constant depth,
@@ -53,6 +56,8 @@ VARIANTS = {
     "exact_min2_pm3": ["loss.photometric.poses=exact", "model.depth_decoder.min_depth=2.0",
                        "data.photometric_offsets=[-3,3]"],
     "posenet_pm2": ["loss.photometric.poses=posenet", "data.photometric_offsets=[-2,2]"],
+    "posenet_panoptic": ["loss.photometric.poses=posenet", "loss.weights.sem=1",
+                         "loss.weights.center=10", "loss.weights.offset=0.1"],
     "posenet_min2_pm2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0",
                          "data.photometric_offsets=[-2,2]"],
 }
