@@ -122,16 +122,35 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// [`atomic_write`] that may replace a checkpoint: the trainer's own writes.
 pub fn atomic_write_checkpoint(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_through(&temp_path(path), path, bytes)
+}
+
+/// [`atomic_write`] through a temporary name unique to the call (`.<name>.<n>.tmp-<pid>`, still
+/// the pattern [`crate::train::interrupt::temp_owner`] reads): for files that several threads of
+/// one process may write at once, such as the loaders' caches.
+pub fn atomic_write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
+    refuse_checkpoint(path)?;
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = temp_path(&path.with_file_name(format!("{name}.{n}")));
+    write_through(&tmp, path, bytes)
+}
+
+/// Write `bytes` to `tmp`, fsync, rename onto `path`, fsync the folder; `tmp` removed on failure.
+fn write_through(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating directory {}", dir.display()))?;
     }
-    let tmp = temp_path(path);
     let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = std::fs::File::create(tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
+        std::fs::rename(tmp, path)?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             // fsync of the directory makes the rename durable; not all filesystems allow it
             if let Ok(d) = std::fs::File::open(dir) {
@@ -141,7 +160,7 @@ pub fn atomic_write_checkpoint(path: &Path, bytes: &[u8]) -> Result<()> {
         Ok(())
     })();
     if res.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+        let _ = std::fs::remove_file(tmp);
     }
     res.with_context(|| format!("writing {}", path.display()))
 }
@@ -169,6 +188,34 @@ mod tests {
         std::fs::create_dir_all(q.join("inside")).unwrap();
         assert!(atomic_write(&q, b"x").is_err());
         assert!(q.join("inside").is_dir() && !temp_path(&q).exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn shared_writes_from_many_threads_each_land_whole() {
+        let dir = std::env::temp_dir().join(format!("pdcast-util-shared-{}", std::process::id()));
+        let p = dir.join("cache.bin");
+        let payloads: Vec<Vec<u8>> = (0..8u8).map(|i| vec![i; 4096]).collect();
+        std::thread::scope(|s| {
+            for b in &payloads {
+                let p = &p;
+                s.spawn(move || {
+                    for _ in 0..20 {
+                        atomic_write_shared(p, b).unwrap();
+                    }
+                });
+            }
+        });
+        // one writer's bytes, whole; no temporary left behind, and its names are the owner's
+        assert!(payloads.contains(&std::fs::read(&p).unwrap()));
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+        let probe = temp_path(&p.with_file_name("cache.bin.7"));
+        let name = probe.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(
+            crate::train::interrupt::temp_owner(&name),
+            Some(std::process::id() as i32)
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

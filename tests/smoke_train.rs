@@ -132,6 +132,29 @@ fn smoke_training_resume_and_export() {
         "resumed run differs from the straight run"
     );
 
+    // `loss.depth_first_steps: 2`: the first two steps' loss is the depth terms alone, the
+    // third adds the panoptic ones at the paper's weights (1, 10, 0.1)
+    let c = dir.join("depth_first");
+    train(
+        &data,
+        &c,
+        &["--stop-at-step", "3", "--set", "loss.depth_first_steps=2"],
+    );
+    for m in metrics(&c) {
+        let t = |k: &str| m[k].as_f64().unwrap();
+        let depth = t("loss_photo") + 1e-3 * t("loss_smooth");
+        let panoptic = t("loss_sem") + 10.0 * t("loss_center") + 0.1 * t("loss_offset");
+        let want = if m["step"].as_u64() <= Some(2) {
+            depth
+        } else {
+            depth + panoptic
+        };
+        assert!(
+            panoptic > 0.0 && (t("loss") - want).abs() <= 1e-5 * want,
+            "{m}"
+        );
+    }
+
     // the checkpoint reloads; exports load in Python and match the Rust forward
     let ckpt = a.join("step-00000008.safetensors");
     let (cfg, task) = pdcast::run::load_checkpoint_task(&ckpt, &[]).unwrap();

@@ -58,6 +58,18 @@ def far_share(frames, far_m=30.0):
     return {"far_se": float(se[1] / max(se.sum(), 1e-12)), "far_log": float(lr[1] / max(n[1], 1))}
 
 
+def bound_share(frames, min_depth, max_depth):
+    """{at_min, at_max: share of the predicted (unscaled) pixels within 2 % of the decoder's depth
+    bounds, where its sigmoid saturates and the gradient vanishes}."""
+    lo = hi = n = 0
+    for f in sorted(glob.glob(os.path.join(frames, "pred", "t+0", "*_depth.png"))):
+        p = np.array(Image.open(f)).astype(np.float64) / 256
+        lo += (p <= 1.02 * min_depth).sum()
+        hi += (p >= 0.98 * max_depth).sum()
+        n += p.size
+    return {"at_min": lo / max(n, 1), "at_max": hi / max(n, 1)}
+
+
 def bins(frames):
     se, n, lr = accumulate(frames, BINS)
     lines = ["| GT depth (m) | pixels | squared error | RMSE (m) | mean log(pred/GT) |",

@@ -13,6 +13,10 @@ frame t only, sources t±1, batch 4), in variants:
 - posenet_panoptic the paper's path with the panoptic terms back at the paper's weights (semantic 1,
                centre 10, offset 0.1): stage 0's loss, on this tree, to tell the panoptic terms'
                effect on depth from the tree's.
+- posenet_mid  PoseNet, the untrained depth map at 3.16 m (`model.depth_decoder.init_depth`, the
+               centre of 0.1..100 m in log depth) instead of Monodepth2's ~0.2 m;
+- posenet_depth_first the same loss after 500 steps of depth and pose alone
+               (`loss.depth_first_steps: 500`): its first 500 steps are posenet's.
 
 Every `--every` steps a checkpoint is kept and scored on the validation split at t+0 (median-
 scaled RMSE, Abs Rel, δ<1.25 on `--limit` samples), beside a step-0 model (a near-constant depth,
@@ -23,7 +27,7 @@ are not scored again. Writes WORK/table.md, WORK/table.json and, once, the model
 table WORK/far_field.md (tools/depth_far.py `signal`).
 
 Usage: python tools/depth_study.py [--work DIR] [--steps N] [--every N] [--variants a,b]
-       [--limit N] [--threads N] [--tiny]
+       [--limit N] [--threads N] [--seed N] [--tiny]
 """
 import argparse
 import json
@@ -58,6 +62,10 @@ VARIANTS = {
     "posenet_pm2": ["loss.photometric.poses=posenet", "data.photometric_offsets=[-2,2]"],
     "posenet_panoptic": ["loss.photometric.poses=posenet", "loss.weights.sem=1",
                          "loss.weights.center=10", "loss.weights.offset=0.1"],
+    "posenet_mid": ["loss.photometric.poses=posenet", "model.depth_decoder.init_depth=3.1623"],
+    "posenet_depth_first": ["loss.photometric.poses=posenet", "loss.weights.sem=1",
+                            "loss.weights.center=10", "loss.weights.offset=0.1",
+                            "loss.depth_first_steps=500"],
     "posenet_min2_pm2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0",
                          "data.photometric_offsets=[-2,2]"],
 }
@@ -70,6 +78,16 @@ def run(cmd, log):
     if r.returncode != 0:
         print(f"error: `{' '.join(str(c) for c in cmd)}` failed, see {log}", file=sys.stderr)
         sys.exit(2)
+
+
+def depth_range(overrides):
+    """The decoder's (min_depth, max_depth) under a variant's overrides (Monodepth2's 0.1, 100)."""
+    r = {"min_depth": 0.1, "max_depth": 100.0}
+    for kv in overrides:
+        k, _, v = kv.partition("=")
+        if k.startswith("model.depth_decoder.") and k.split(".")[-1] in r:
+            r[k.split(".")[-1]] = float(v)
+    return r["min_depth"], r["max_depth"]
 
 
 def sets(pairs):
@@ -85,6 +103,8 @@ def main():
     p.add_argument("--variants", default="posenet,exact,exact_min2")
     p.add_argument("--limit", type=int, default=40)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0,
+                   help="training seed of the variants; runs of seed N > 0 are named VARIANT_sN")
     p.add_argument("--tiny", action="store_true", help="2 steps, 1 scored checkpoint (for tests)")
     a = p.parse_args()
     if a.tiny:
@@ -100,7 +120,9 @@ def main():
     base = COMMON + [f"data.root={tree}", f"threads={a.threads}", f"train.steps={a.steps}",
                      f"train.checkpoint_every={a.every}", "train.keep_last=1000"]
     rows = {}
-    runs = [("step0", [], 0)] + [(v, VARIANTS[v], a.steps) for v in a.variants.split(",")]
+    tag = f"_s{a.seed}" if a.seed else ""
+    runs = [("step0", [], 0)] + [(v + tag, VARIANTS[v] + [f"seed={a.seed}"], a.steps)
+                                 for v in a.variants.split(",")]
     for name, extra, steps in runs:
         rdir = work / "runs" / name
         ck = lambda s: rdir / f"step-{s:08d}.safetensors"
@@ -119,19 +141,22 @@ def main():
                      "--limit", a.limit, "--save-predictions",
                      *sets([f"data.root={tree}", "data.horizons=[0]", f"threads={a.threads}"])],
                     work / "eval.log")
-            d = json.loads(mj.read_text())["horizons"]["t+0"]["depth"]
-            rows[name][s] = {k: d[k] for k in ("rmse", "abs_rel", "a1")}
+            h = json.loads(mj.read_text())["horizons"]["t+0"]
+            rows[name][s] = {k: h["depth"][k] for k in ("rmse", "abs_rel", "a1")} | {"pq": h["pq"]}
             if (out / "frames").is_dir():
                 rows[name][s].update(depth_far.far_share(out / "frames"))
+                rows[name][s].update(depth_far.bound_share(out / "frames", *depth_range(extra)))
     const = rows["step0"][0]["rmse"]
     lines = ["| run | step | RMSE (m) | × constant | Abs Rel | δ<1.25 | GT > 30 m: share of SE | "
-             "mean log(pred/GT) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "mean log(pred/GT) | at min / max depth | PQ |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     cell = lambda m, k, f: format(m[k], f) if k in m else "–"  # noqa: E731
     for name, by_step in rows.items():
         for s, m in by_step.items():
             lines.append(f"| {name} | {s} | {m['rmse']:.2f} | {m['rmse'] / const:.2f} | "
                          f"{m['abs_rel']:.3f} | {m['a1']:.3f} | {cell(m, 'far_se', '.2f')} | "
-                         f"{cell(m, 'far_log', '+.2f')} |")
+                         f"{cell(m, 'far_log', '+.2f')} | {cell(m, 'at_min', '.3f')} / "
+                         f"{cell(m, 'at_max', '.3f')} | {cell(m, 'pq', '.2f')} |")
     far = work / "far_field.md"
     if not far.is_file():
         far.write_text(depth_far.signal(tree) + "\n")

@@ -145,6 +145,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     });
     // before any evaluation: a folder that cannot be written is found now, not at the end
     crate::util::check_output_dir(&out).context("--out")?;
+    crate::train::interrupt::clean_output_dir(&out)?;
     let several = args.checkpoint.len() > 1;
     let mut rows: Vec<Row> = Vec::new();
     for (k, ckpt) in args.checkpoint.iter().enumerate() {

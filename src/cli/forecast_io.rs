@@ -54,6 +54,7 @@ pub(crate) fn load_forecaster(
         bail!("{}: no such checkpoint file", checkpoint.display());
     }
     crate::util::check_output_dir(&a.out).context("--out")?;
+    crate::train::interrupt::clean_output_dir(&a.out)?;
     let (cfg, task) = load_checkpoint_task(checkpoint, &[])?;
     if task.model.input() == FrameInput::Targets {
         bail!(

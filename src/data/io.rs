@@ -1,5 +1,5 @@
 //! File access shared by the readers: strict PNG decoding (bit depth and channels checked),
-//! velodyne `.bin` scans, frame listings, atomic writes and a stable hash for cache keys.
+//! velodyne `.bin` scans, frame listings and a stable hash for cache keys.
 //! Every error names the file.
 use anyhow::{anyhow, bail, Context, Result};
 use image::{DynamicImage, ImageReader};
@@ -190,24 +190,6 @@ pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))
 }
 
-/// Write `bytes` to a temporary sibling and rename it onto `path` (no half-written files).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create folder", dir.display()))?;
-    }
-    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp.{}.{n}", std::process::id()));
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot rename to {}", tmp.display(), path.display()))
-}
-
 /// FNV-1a 64-bit: a stable (Rust-version independent) hash for cache file names.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
@@ -285,7 +267,5 @@ mod tests {
             vec![1]
         );
         assert!(list_frames(&d.join("absent"), "bin").unwrap().is_empty());
-        write_atomic(&d.join("sub/f.txt"), b"hi").unwrap();
-        assert_eq!(std::fs::read(d.join("sub/f.txt")).unwrap(), b"hi");
     }
 }

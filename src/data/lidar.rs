@@ -11,7 +11,8 @@ use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
 use super::calib::Mat4;
-use super::io::{file_stamp, fnv1a64, read_velodyne, write_atomic};
+use super::io::{file_stamp, fnv1a64, read_velodyne};
+use crate::util::atomic_write_shared;
 
 /// Pixel rule of a dataset's reference depth generator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -153,7 +154,7 @@ impl DepthCache {
             }
         }
         let map = proj.project(&read_velodyne(scan)?);
-        write_atomic(&file, &encode_entry(&key, proj.feed, &map)).with_context(|| {
+        atomic_write_shared(&file, &encode_entry(&key, proj.feed, &map)).with_context(|| {
             format!(
                 "depth cache (set data.cache_dir to a writable folder) for {}",
                 scan.display()

@@ -39,6 +39,22 @@ pub struct LossConfig {
     pub instance_reduction: InstanceReduction,
     /// which frames the photometric and smoothness terms compare
     pub photometric_images: PhotometricImages,
+    /// optimiser steps at the start of a run that train depth and pose alone (the semantic,
+    /// centre and offset weights 0: Monodepth2's setting) before the panoptic terms join at their
+    /// weights; 0 (default) = every term from the first step
+    pub depth_first_steps: u64,
+}
+
+impl LossConfig {
+    /// The weights of optimiser step `step` (0-based): `weights`, with the panoptic terms at 0
+    /// while `step < depth_first_steps`.
+    pub fn weights_at(&self, step: u64) -> LossWeights {
+        let mut w = self.weights.clone();
+        if step < self.depth_first_steps {
+            (w.sem, w.center, w.offset) = (0.0, 0.0, 0.0);
+        }
+        w
+    }
 }
 
 /// Averaging of the centre and offset losses.
@@ -190,6 +206,19 @@ impl LossWeights {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn depth_first_steps_zero_the_panoptic_weights() {
+        let cfg = LossConfig {
+            depth_first_steps: 2,
+            ..Default::default()
+        };
+        let (early, late) = (cfg.weights_at(1), cfg.weights_at(2));
+        assert_eq!((early.sem, early.center, early.offset), (0.0, 0.0, 0.0));
+        assert_eq!((early.photo, early.smooth), (1.0, 1e-3));
+        assert_eq!(late, cfg.weights);
+        assert_eq!(LossConfig::default().weights_at(0), LossWeights::default());
+    }
 
     #[test]
     fn defaults_and_unknown_keys() {

@@ -81,6 +81,9 @@ impl ModelConfig {
         if !MODELS.contains(&self.name.as_str()) {
             return Ok(());
         }
+        self.depth_decoder
+            .validate()
+            .context("key `model.depth_decoder`")?;
         if self.name == "codeps_plus" {
             // its k against data.past_frames is checked where k is resolved (registry)
             return Ok(());

@@ -138,6 +138,35 @@ pub struct DepthDecoderConfig {
     pub min_depth: f64,
     /// farthest depth in metres (disparity 0); Monodepth2 `--max_depth` 100
     pub max_depth: f64,
+    /// depth in metres an untrained decoder outputs: the disparity convolutions' biases are set
+    /// to the logit of its sigmoid disparity (their weights keep the default init, so the
+    /// initial map is centred there); 0 (default) = PyTorch's default biases, Monodepth2's
+    /// start: a sigmoid near 0.5, about 2·`min_depth` (0.2 m at the default range)
+    pub init_depth: f64,
+}
+
+impl DepthDecoderConfig {
+    /// The sigmoid disparity whose depth is `depth` in this range (`disp_to_depth` inverted).
+    pub fn sigmoid_of_depth(&self, depth: f64) -> f64 {
+        let (lo, hi) = (1.0 / self.max_depth, 1.0 / self.min_depth);
+        (1.0 / depth - lo) / (hi - lo)
+    }
+
+    /// `min_depth` < `max_depth`, both positive, and `init_depth` 0 or strictly between them.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let (lo, hi, d) = (self.min_depth, self.max_depth, self.init_depth);
+        if !(lo > 0.0 && hi > lo && hi.is_finite()) {
+            anyhow::bail!(
+                "`min_depth` ({lo}) and `max_depth` ({hi}): need 0 < min_depth < max_depth"
+            );
+        }
+        if d != 0.0 && !(d > lo && d < hi) {
+            anyhow::bail!(
+                "`init_depth` ({d}): 0 or strictly between min_depth ({lo}) and max_depth ({hi})"
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for DepthDecoderConfig {
@@ -146,6 +175,7 @@ impl Default for DepthDecoderConfig {
             layout: DecoderLayout::Codeps,
             min_depth: 0.1,
             max_depth: 100.0,
+            init_depth: 0.0,
         }
     }
 }
@@ -167,12 +197,23 @@ pub struct DepthDecoder {
 
 impl DepthDecoder {
     pub fn new(p: nn::Path, num_ch_enc: &[i64; 5], cfg: &DepthDecoderConfig) -> Self {
-        let dispconvs = (0..NUM_SCALES)
+        let dispconvs: Vec<nn::Conv2D> = (0..NUM_SCALES)
             .map(|s| {
                 let (parts, pad) = conv_slot(cfg.layout, Slot::Disp(s));
                 conv3x3(sub_path(&p, &parts), NUM_CH_DEC[s], 1, pad)
             })
             .collect();
+        if cfg.init_depth > 0.0 {
+            let s = cfg.sigmoid_of_depth(cfg.init_depth);
+            let logit = (s / (1.0 - s)).ln();
+            for c in &dispconvs {
+                if let Some(b) = &c.bs {
+                    tch::no_grad(|| {
+                        let _ = b.shallow_clone().fill_(logit);
+                    });
+                }
+            }
+        }
         Self {
             trunk: UpconvDecoder::new(&p, num_ch_enc, cfg.layout),
             dispconvs,
@@ -249,6 +290,51 @@ mod tests {
         assert_eq!(get("dispconvs.3.1.weight"), Some(vec![1, 128, 3, 3]));
         let n: i64 = v.iter().map(|(_, s)| s.iter().product::<i64>()).sum();
         assert_eq!(n, 9_014_100); // CoDEPS `DepthHead` over ResNet-101 features
+    }
+
+    #[test]
+    fn init_depth_centres_the_untrained_map() {
+        let enc = [8, 8, 16, 32, 64];
+        let feats: Vec<Tensor> = (0..5)
+            .map(|l| {
+                Tensor::randn(
+                    [2, enc[l], 32 >> l, 64 >> l],
+                    (tch::Kind::Float, Device::Cpu),
+                )
+            })
+            .collect();
+        let median = |init_depth: f64| {
+            tch::manual_seed(3);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let cfg = DepthDecoderConfig {
+                init_depth,
+                ..Default::default()
+            };
+            let d = DepthDecoder::new(vs.root(), &enc, &cfg);
+            let out = d.forward_t(&feats, false);
+            (0..NUM_SCALES)
+                .map(|s| d.to_depth(&out.disp[s]).median().double_value(&[]))
+                .collect::<Vec<_>>()
+        };
+        // Monodepth2's start: sigmoid ≈ 0.5, depth ≈ 2·min_depth
+        for m in median(0.0) {
+            assert!((0.15..0.3).contains(&m), "{m}");
+        }
+        // the geometric centre of 0.1..100 m: the sigmoid of its disparity is 0.0307
+        let cfg = DepthDecoderConfig::default();
+        assert!((cfg.sigmoid_of_depth(10f64.sqrt()) - 0.030_66).abs() < 1e-4);
+        for m in median(10f64.sqrt()) {
+            assert!((m / 10f64.sqrt() - 1.0).abs() < 0.1, "{m}");
+        }
+        let bad = DepthDecoderConfig {
+            init_depth: 200.0,
+            ..Default::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("init_depth"));
     }
 
     #[test]

@@ -18,6 +18,7 @@ use crate::model::depth_decoder::disp_to_depth;
 use crate::model::pose::{transformation_from_parameters, PoseInput, PoseNet};
 use anyhow::{bail, Result};
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use tch::{nn, Device, Kind, Tensor};
 
 /// What a model predicts for one horizon, at the input resolution unless noted.
@@ -183,6 +184,9 @@ pub struct ForecastTask {
     pub horizons: Vec<i64>,
     pub labels: LabelSet,
     pub pose_input: PoseInput,
+    /// the optimiser step being taken (0-based; [`ForecastTask::set_step`]), which picks the
+    /// loss weights ([`crate::loss::LossConfig::weights_at`])
+    step: AtomicU64,
 }
 
 /// What a [`ForecastTask`] is trained on, from the run config's `loss`, `data` and `model`
@@ -238,7 +242,13 @@ impl ForecastTask {
             horizons: objective.horizons,
             labels: objective.labels,
             pose_input: objective.pose_input,
+            step: AtomicU64::new(0),
         })
+    }
+
+    /// Set the optimiser step the next losses belong to (the trainer, before each step).
+    pub fn set_step(&self, step: u64) {
+        self.step.store(step, Ordering::Relaxed);
     }
 
     /// `loss.horizon_weights` entry of horizon Δ (listed in `data.horizons` order; a batch
@@ -403,7 +413,7 @@ impl ForecastTask {
         train: bool,
     ) -> Result<Losses> {
         let dev = batch.frames.device();
-        let w = &self.loss.weights;
+        let w = &self.loss.weights_at(self.step.load(Ordering::Relaxed));
         let (min_d, max_d) = self.model.depth_range();
         let nk = batch.targets.len();
         let zero = || Tensor::zeros([], (Kind::Float, dev));

@@ -40,6 +40,10 @@ impl Task for ForecastTask {
         &self.vs
     }
 
+    fn begin_step(&self, step: u64) {
+        self.set_step(step);
+    }
+
     fn step(
         &self,
         cfg: &Config,

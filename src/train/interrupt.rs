@@ -129,6 +129,35 @@ pub fn remove_stale_temps(dir: &Path) -> Result<(usize, u64)> {
     Ok((files, bytes))
 }
 
+/// [`remove_stale_temps`] in `dir` and the folders up to `depth` levels below it (symbolic links
+/// not followed): an output tree such as `eval --out` with its `frames/{gt,pred}/t+Δ` folders.
+pub fn remove_stale_temps_tree(dir: &Path, depth: usize) -> Result<(usize, u64)> {
+    let (mut files, mut bytes) = remove_stale_temps(dir)?;
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Ok((files, bytes));
+    };
+    for e in rd.flatten().filter(|_| depth > 0) {
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            let (f, b) = remove_stale_temps_tree(&e.path(), depth - 1)?;
+            (files, bytes) = (files + f, bytes + b);
+        }
+    }
+    Ok((files, bytes))
+}
+
+/// [`remove_stale_temps_tree`] on a command's output folder and the three levels below it (the
+/// deepest that `eval` and `predict` write), saying what it removed.
+pub fn clean_output_dir(dir: &Path) -> Result<()> {
+    let (files, bytes) = remove_stale_temps_tree(dir, 3)?;
+    if files > 0 {
+        eprintln!(
+            "removed {files} stale temporary file(s) of killed commands from {} ({bytes} bytes freed)",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,6 +176,16 @@ mod tests {
         std::fs::write(&ours, b"x").unwrap();
         assert_eq!(remove_stale_temps(&d).unwrap(), (1, 100));
         assert!(!dead.exists() && ours.exists());
+        // the tree variant reaches the subfolders (an eval's frames/pred/t+1)
+        let sub = d.join("frames").join("pred").join("t+1");
+        std::fs::create_dir_all(&sub).unwrap();
+        let deep = sub.join(format!(".x_depth.png.tmp-{}", 0x7fff_fff0));
+        std::fs::write(&deep, [0u8; 7]).unwrap();
+        std::fs::write(&dead, [0u8; 3]).unwrap();
+        assert!(deep.exists());
+        assert_eq!(remove_stale_temps_tree(&d, 2).unwrap(), (1, 3));
+        assert_eq!(remove_stale_temps_tree(&d, 3).unwrap(), (1, 7));
+        assert!(!deep.exists() && !dead.exists() && ours.exists());
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

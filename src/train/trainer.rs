@@ -46,6 +46,9 @@ pub trait Task {
         train: bool,
         want_pictures: bool,
     ) -> Result<StepOutput>;
+    /// Called before each optimiser step with its 0-based index (a loss schedule such as
+    /// `loss.depth_first_steps` reads it); nothing by default.
+    fn begin_step(&self, _step: u64) {}
     /// Validation scalars (name, value), e.g. `pdcq` (higher is better); none by default.
     fn validate(&self, _cfg: &Config) -> Result<Vec<(String, f64)>> {
         Ok(vec![])
@@ -436,6 +439,7 @@ where
         };
         device::seed_torch(noise);
         let lr = cfg.schedule.lr_at(cfg.optim.lr, step, t.steps);
+        task.begin_step(step);
         opt.zero_grad()?;
         let want_pics = lead && t.image_every > 0 && (step + 1).is_multiple_of(t.image_every);
         let mut acc = match &ddp {
