@@ -107,9 +107,10 @@ protocol-study: build
 	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS))
 
 # Does self-supervised depth emerge? Depth-and-pose-only runs of the single-frame model, scored
-# every 250 steps (docs/results.md); resumable. STEPS= (default 2000), VARIANTS=posenet,exact,...
+# every 250 steps (docs/results.md); resumable. STEPS= (default 2000), VARIANTS=posenet,exact,...,
+# SEED= (training seed), THREADS= (libtorch threads, default 1: runs at 1 and 2 threads diverge)
 depth-study: build
-	$(VPY) tools/depth_study.py $(if $(STEPS),--steps $(STEPS)) $(if $(VARIANTS),--variants $(VARIANTS))
+	$(VPY) tools/depth_study.py $(if $(STEPS),--steps $(STEPS)) $(if $(VARIANTS),--variants $(VARIANTS)) $(if $(SEED),--seed $(SEED)) $(if $(THREADS),--threads $(THREADS))
 
 lint: setup
 	cargo fmt --check

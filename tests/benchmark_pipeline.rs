@@ -396,6 +396,13 @@ fn depth_study_runs_at_a_tiny_scale_and_resumes() {
     // the far-field columns (tools/depth_far.py bins) and the model-free table (signal)
     assert!(table.contains("GT > 30 m: share of SE"), "{table}");
     assert!(j["exact_min2"]["2"]["far_se"].as_f64().is_some(), "{j}");
+    // the shares of pixels pinned at the decoder's depth bounds, and the t+0 PQ
+    assert!(table.contains("at min / max depth") && table.contains("| PQ |"), "{table}");
+    for k in ["at_min", "at_max"] {
+        let v = j["posenet"]["2"][k].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&v), "{k} {v}");
+    }
+    assert!(j["posenet"]["2"]["pq"].as_f64().is_some(), "{j}");
     let far = std::fs::read_to_string(work.join("far_field.md")).unwrap();
     assert!(
         far.contains("| t-1, t+1 | exact ×1.0 |") && far.contains("| t-2, t+2 | exact ×0.2 |"),
