@@ -397,7 +397,10 @@ fn depth_study_runs_at_a_tiny_scale_and_resumes() {
     assert!(table.contains("GT > 30 m: share of SE"), "{table}");
     assert!(j["exact_min2"]["2"]["far_se"].as_f64().is_some(), "{j}");
     // the shares of pixels pinned at the decoder's depth bounds, and the t+0 PQ
-    assert!(table.contains("at min / max depth") && table.contains("| PQ |"), "{table}");
+    assert!(
+        table.contains("at min / max depth") && table.contains("| PQ |"),
+        "{table}"
+    );
     for k in ["at_min", "at_max"] {
         let v = j["posenet"]["2"][k].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&v), "{k} {v}");

@@ -66,6 +66,7 @@ VARIANTS = {
     "posenet_depth_first": ["loss.photometric.poses=posenet", "loss.weights.sem=1",
                             "loss.weights.center=10", "loss.weights.offset=0.1",
                             "loss.depth_first_steps=500"],
+    "posenet_pm3": ["loss.photometric.poses=posenet", "data.photometric_offsets=[-3,3]"],
     "posenet_min2_pm2": ["loss.photometric.poses=posenet", "model.depth_decoder.min_depth=2.0",
                          "data.photometric_offsets=[-2,2]"],
 }

@@ -3,7 +3,7 @@
 # (`codeps.safetensors`) that CoDEPS(+) starts from in configs/codeps_plus_kitti360.yaml. It is
 # CoDEPS(+) reading one past frame at Δ = 0 only (its forecasting block passes frame t through
 # there, so it is CoDEPS itself and the block gets no gradient), trained on the pretraining tree
-# with the same loss and photometric sources as configs/bench/pretrain_swin.yaml.
+# with the same loss and photometric sources (t±3) as configs/bench/pretrain_swin.yaml.
 name: bench_pretrain_codeps
 seed: 0
 device: auto
@@ -17,6 +17,7 @@ data:
   resize: [64, 192]
   past_frames: 4
   horizons: [0]
+  photometric_offsets: [-3, 3]
   batch_size: 4
   workers: 2
   prefetch: 4

@@ -8,9 +8,11 @@
 # codeps_decoders / codeps_pose / codeps_depth_head / codeps_panoptic files the Swin models start
 # from (tools/pretrained_files.py); with `--decoders-from codeps` (the paper's reading) those come
 # from configs/bench/pretrain_codeps.yaml (docs/results.md "Stage 0").
-# Photometric sources t±1 (the default): t±2 gives the far field more parallax but only pays
-# after ~750 steps; in this stage's 500 it left depth at 3× the constant predictor's RMSE
-# (docs/results.md, "Stage 0").
+# Photometric sources t±3, not Monodepth2's t±1: at 64×192 a far point moves under a pixel
+# between t and t±1, the auto-mask drops it and depth stalls at the far bound. With t±3 this
+# stage's model reaches 5.80 m t+0 RMSE on the benchmark tree's held-out sequences (t±1: 17.88 m,
+# worse than a constant; PQ 47.9 vs 47.8), docs/results.md "the spread between runs". The
+# fine-tuning configs keep t±1 (their t+Δ±3 would need frames up to t+8).
 name: bench_pretrain_swin
 seed: 0
 device: auto
@@ -26,6 +28,7 @@ data:
   resize: [64, 192]
   past_frames: 4
   horizons: [0]
+  photometric_offsets: [-3, 3]
   batch_size: 4
   workers: 2
   prefetch: 4
