@@ -132,12 +132,9 @@ pub fn atomic_write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
     refuse_checkpoint(path)?;
     static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = temp_path(&path.with_file_name(format!("{name}.{n}")));
-    write_through(&tmp, path, bytes)
+    let mut numbered = path.as_os_str().to_owned();
+    numbered.push(format!(".{n}"));
+    write_through(&temp_path(Path::new(&numbered)), path, bytes)
 }
 
 /// Write `bytes` to `tmp`, fsync, rename onto `path`, fsync the folder; `tmp` removed on failure.

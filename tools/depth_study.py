@@ -35,6 +35,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 import depth_far  # noqa: E402
@@ -81,14 +83,10 @@ def run(cmd, log):
         sys.exit(2)
 
 
-def depth_range(overrides):
-    """The decoder's (min_depth, max_depth) under a variant's overrides (Monodepth2's 0.1, 100)."""
-    r = {"min_depth": 0.1, "max_depth": 100.0}
-    for kv in overrides:
-        k, _, v = kv.partition("=")
-        if k.startswith("model.depth_decoder.") and k.split(".")[-1] in r:
-            r[k.split(".")[-1]] = float(v)
-    return r["min_depth"], r["max_depth"]
+def depth_range(run_dir):
+    """The decoder's (min_depth, max_depth) as the run resolved them (its config.yaml)."""
+    d = yaml.safe_load((run_dir / "config.yaml").read_text())["model"]["depth_decoder"]
+    return d["min_depth"], d["max_depth"]
 
 
 def sets(pairs):
@@ -146,7 +144,7 @@ def main():
             rows[name][s] = {k: h["depth"][k] for k in ("rmse", "abs_rel", "a1")} | {"pq": h["pq"]}
             if (out / "frames").is_dir():
                 rows[name][s].update(depth_far.far_share(out / "frames"))
-                rows[name][s].update(depth_far.bound_share(out / "frames", *depth_range(extra)))
+                rows[name][s].update(depth_far.bound_share(out / "frames", *depth_range(rdir)))
     const = rows["step0"][0]["rmse"]
     lines = ["| run | step | RMSE (m) | × constant | Abs Rel | δ<1.25 | GT > 30 m: share of SE | "
              "mean log(pred/GT) | at min / max depth | PQ |",
