@@ -677,7 +677,7 @@ def checked(a):
     if not (a.scale > 0 and math.isfinite(a.scale)):
         die(f"BENCH_SCALE {a.scale}: must be a positive number")
     if a.tiny:
-        a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 12
+        a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 14
     return a
 
 
