@@ -101,7 +101,7 @@ benchmark: build
 
 # Item by item, what the loss and the fine-tuning choices do under the benchmark's protocol:
 # PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored
-# beside its Oracle (docs/results.md); resumable. VARIANTS=paper_ce,t0_weight2,... About 9
+# beside its Oracle (docs/results.md); resumable. VARIANTS=paper_ce,forecast_lr0.1,... About 9
 # minutes a variant on 2 CPU cores.
 protocol-study: build
 	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS))

@@ -331,7 +331,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "Last seen frame",
     ] {
         let r = row(&table, "second tree", name);
-        assert_eq!(r.len(), 9, "{name}: {table}");
+        assert_eq!(r.len(), 10, "{name}: {table}");
     }
     let t: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(work.join("study/table.json")).unwrap())

@@ -11,7 +11,11 @@ is fine-tuned again from the same files, the same number of steps, seed 0, with 
 - temporal_default  a random temporal module (`temporal.init: default`, not `copy`);
 - forecast_default  a forecaster with tch's default init (`forecast.init: default`, not `copy`);
 - pretrained_lr0.1  the learning rate × 0.1 for the parts stage 0 gave (encoder, adapter,
-                    decoders, PoseNet); the temporal module and the forecaster at the full rate.
+                    decoders, PoseNet); the temporal module and the forecaster at the full rate;
+- forecast_lr0.1    the learning rate × 0.1 for the forecaster only (it starts as an exact copy of
+                    F_t; a slower forecaster leaves that copy more slowly);
+- horizons_01       trained on Δ ∈ {0, 1} only, scored at every horizon (the recursion unrolled
+                    past what it was trained on).
 
 Each is scored on the held-out sequences of both trees beside the benchmark's Oracle. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files are
@@ -37,6 +41,8 @@ VARIANTS = {
     "temporal_default": ["model.temporal.init=default"],
     "forecast_default": ["model.forecast.init=default"],
     "pretrained_lr0.1": ["optim.groups=[" + ",".join(f"{{prefix: {p}, lr_mult: 0.1}}" for p in PRETRAINED) + "]"],
+    "forecast_lr0.1": ["optim.groups=[{prefix: forecast., lr_mult: 0.1}]"],
+    "horizons_01": ["data.horizons=[0,1]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"bench": "benchmark tree", "seed2": "second tree"}
@@ -103,12 +109,13 @@ def lines(table, names, steps):
         order = [n for n in ["benchmark config", *names, benchmark.LAST_SEEN] if n in rows]
         L += [f"PDCast after {steps} fine-tuning steps (seed 0), held-out sequences of the {label}:", "",
               "| run | PQ t+0 | PQ t+1 | PQ t+3 | PQ t+5 | PDC-Q t+1 | PDC-Q t+3 | PDC-Q t+5 | "
-              "PQ t+1 − last seen |", "|---|" + "---:|" * 8]
+              "PQ t+1 − last seen | RMSE t+1 (m) |", "|---|" + "---:|" * 9]
         last = rows[benchmark.LAST_SEEN]
         for n in order:
             r = rows[n]
             cells = [f"{r[h]['pq']:.2f}" for h in HS] + [f"{r[h]['pdcq']:.2f}" for h in HS[1:]]
             cells.append("" if n == benchmark.LAST_SEEN else f"{r['t+1']['pq'] - last['t+1']['pq']:+.2f}")
+            cells.append(f"{r['t+1']['depth']['rmse']:.2f}")
             L.append(f"| {n} | " + " | ".join(cells) + " |")
         L.append("")
     return L
