@@ -676,7 +676,7 @@ def checked(a):
     """The parsed arguments, validated, with --tiny applied."""
     if not (a.scale > 0 and math.isfinite(a.scale)):
         die(f"BENCH_SCALE {a.scale}: must be a positive number")
-    if a.tiny:
+    if a.tiny:  # 14 frames: frames t−3..t+8 per sample (k = 4, Δ ≤ 5, sources ±3) leave 3 anchors
         a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 14
     return a
 

@@ -20,8 +20,7 @@ data:
   resize: [64, 192]
   past_frames: 4
   horizons: [0, 1, 3, 5]
-  # sources t±3 as in stage 0: at 64×192 the ±1 neighbours move too little for the photometric
-  # loss to find depth (docs/results.md, "Self-supervised depth: the panoptic terms, …")
+  # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
   batch_size: 2
   workers: 2

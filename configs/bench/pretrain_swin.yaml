@@ -12,7 +12,7 @@
 # between t and t±1, the auto-mask drops it and depth stalls at the far bound. With t±3 this
 # stage's model reaches 5.80 m t+0 RMSE on the benchmark tree's held-out sequences (t±1: 17.88 m,
 # worse than a constant; PQ 47.9 vs 47.8), docs/results.md "the spread between runs". The
-# fine-tuning configs keep t±1 (their t+Δ±3 would need frames up to t+8).
+# fine-tuning configs use t±3 too, so their samples need frames t−3..t+8 (58 held-out anchors).
 name: bench_pretrain_swin
 seed: 0
 device: auto
