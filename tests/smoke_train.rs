@@ -155,6 +155,25 @@ fn smoke_training_resume_and_export() {
         );
     }
 
+    // `loss.panoptic_horizon_weights`: panoptic terms off at every horizon, depth terms at
+    // `horizon_weights` 2, 1, 1, 1 → the loss is the depth terms alone and the logged panoptic
+    // terms are 0; the same run with panoptic weights 0, 1, 0, 0 logs them again
+    for (pan, zero) in [("[0,0,0,0]", true), ("[0,1,0,0]", false)] {
+        let d = dir.join(format!("panoptic_weights_{zero}"));
+        let set = format!("loss.panoptic_horizon_weights={pan}");
+        train(
+            &data,
+            &d,
+            &["--stop-at-step", "1", "--set", &set, "--set", "loss.horizon_weights=[2,1,1,1]"],
+        );
+        let m = &metrics(&d)[0];
+        let t = |k: &str| m[k].as_f64().unwrap();
+        let depth = t("loss_photo") + 1e-3 * t("loss_smooth");
+        let panoptic = t("loss_sem") + 10.0 * t("loss_center") + 0.1 * t("loss_offset");
+        assert_eq!(panoptic == 0.0, zero, "{m}");
+        assert!((t("loss") - depth - panoptic).abs() <= 1e-5 * t("loss"), "{m}");
+    }
+
     // the checkpoint reloads; exports load in Python and match the Rust forward
     let ckpt = a.join("step-00000008.safetensors");
     let (cfg, task) = pdcast::run::load_checkpoint_task(&ckpt, &[]).unwrap();

@@ -15,7 +15,12 @@ is fine-tuned again from the same files, the same number of steps, seed 0, with 
 - forecast_lr0.1    the learning rate × 0.1 for the forecaster only (it starts as an exact copy of
                     F_t; a slower forecaster leaves that copy more slowly);
 - horizons_01       trained on Δ ∈ {0, 1} only, scored at every horizon (the recursion unrolled
-                    past what it was trained on).
+                    past what it was trained on);
+- far_weight0.25    horizon weights 1, 1, 0.25, 0.25 (t+3 and t+5 still trained, at a quarter of
+                    the weight: between the benchmark config and horizons_01);
+- panoptic_01       the panoptic terms at Δ ∈ {0, 1} only (`loss.panoptic_horizon_weights`
+                    1, 1, 0, 0), the depth terms at every horizon: horizons_01's panoptic
+                    training with the benchmark config's depth training.
 
 Each is scored on the held-out sequences of both trees beside the benchmark's Oracle. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files are
@@ -43,6 +48,8 @@ VARIANTS = {
     "pretrained_lr0.1": ["optim.groups=[" + ",".join(f"{{prefix: {p}, lr_mult: 0.1}}" for p in PRETRAINED) + "]"],
     "forecast_lr0.1": ["optim.groups=[{prefix: forecast., lr_mult: 0.1}]"],
     "horizons_01": ["data.horizons=[0,1]"],
+    "far_weight0.25": ["loss.horizon_weights=[1,1,0.25,0.25]"],
+    "panoptic_01": ["loss.panoptic_horizon_weights=[1,1,0,0]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"bench": "benchmark tree", "seed2": "second tree"}

@@ -35,6 +35,10 @@ pub struct LossConfig {
     pub photometric: PhotometricConfig,
     /// weight of each horizon, in the order of `data.horizons`; empty = 1 for all
     pub horizon_weights: Vec<f64>,
+    /// the weight of each horizon for the panoptic terms alone (semantic, centre, offset), in
+    /// the order of `data.horizons`; empty = `horizon_weights`. The depth terms keep
+    /// `horizon_weights` (docs/results.md, protocol study `panoptic_01`)
+    pub panoptic_horizon_weights: Vec<f64>,
     /// how the centre MSE and offset L1 are averaged (the paper says only "MSE" / "L1")
     pub instance_reduction: InstanceReduction,
     /// which frames the photometric and smoothness terms compare

@@ -29,6 +29,9 @@ pub struct CodepsPlusConfig {
     pub past_frames: usize,
     /// the spatio-temporal convolutional forecasting block
     pub forecast: StConvConfig,
+    /// torchvision's `zero_init_residual` for the ResNet-101 (default false, as torchvision):
+    /// for a CoDEPS model trained from random weights (docs/results.md "the CoDEPS probe")
+    pub zero_init_residual: bool,
 }
 
 /// ResNet-101 + spatio-temporal conv forecasting + CoDEPS decoders.
@@ -43,7 +46,8 @@ pub struct CodepsPlus {
 impl CodepsPlus {
     /// `past`: k frames (already resolved against `data.past_frames`).
     pub fn new(p: &nn::Path, cfg: &ModelConfig, past: i64, num_classes: i64) -> Self {
-        let encoder = ResNet::new(p / "encoder", ResNetDepth::R101, 1);
+        let zero = cfg.codeps_plus.zero_init_residual;
+        let encoder = ResNet::with_init(p / "encoder", ResNetDepth::R101, 1, zero);
         let ch = encoder.out_channels();
         let forecast = StConvForecast::new(p / "forecast", &ch, past, &cfg.codeps_plus.forecast);
         let decoders = TaskDecoders::new(p, &ch, cfg, num_classes);

@@ -104,14 +104,19 @@ pub struct BasicBlock {
 }
 
 impl BasicBlock {
-    pub fn new(p: nn::Path, c_in: i64, planes: i64, stride: i64) -> Self {
+    /// `zero_last`: torchvision's `zero_init_residual` (bn2 starts at weight 0).
+    pub fn new(p: nn::Path, c_in: i64, planes: i64, stride: i64, zero_last: bool) -> Self {
         let downsample = (stride != 1 || c_in != planes)
             .then(|| Downsample::new(&p / "downsample", c_in, planes, stride));
+        let bn2 = batch_norm2d(&p / "bn2", planes);
+        if zero_last {
+            bn2.zero_affine();
+        }
         Self {
             conv1: conv(&p / "conv1", c_in, planes, 3, stride),
             bn1: batch_norm2d(&p / "bn1", planes),
             conv2: conv(&p / "conv2", planes, planes, 3, 1),
-            bn2: batch_norm2d(&p / "bn2", planes),
+            bn2,
             downsample,
         }
     }
@@ -146,17 +151,22 @@ pub struct Bottleneck {
 impl Bottleneck {
     pub const EXPANSION: i64 = 4;
 
-    pub fn new(p: nn::Path, c_in: i64, planes: i64, stride: i64) -> Self {
+    /// `zero_last`: torchvision's `zero_init_residual` (bn3 starts at weight 0).
+    pub fn new(p: nn::Path, c_in: i64, planes: i64, stride: i64, zero_last: bool) -> Self {
         let c_out = planes * Self::EXPANSION;
         let downsample = (stride != 1 || c_in != c_out)
             .then(|| Downsample::new(&p / "downsample", c_in, c_out, stride));
+        let bn3 = batch_norm2d(&p / "bn3", c_out);
+        if zero_last {
+            bn3.zero_affine();
+        }
         Self {
             conv1: conv(&p / "conv1", c_in, planes, 1, 1),
             bn1: batch_norm2d(&p / "bn1", planes),
             conv2: conv(&p / "conv2", planes, planes, 3, stride),
             bn2: batch_norm2d(&p / "bn2", planes),
             conv3: conv(&p / "conv3", planes, c_out, 1, 1),
-            bn3: batch_norm2d(&p / "bn3", c_out),
+            bn3,
             downsample,
         }
     }
@@ -194,6 +204,15 @@ pub struct ResNet {
 impl ResNet {
     /// `num_input_images` ≥ 1 (1 for the depth/panoptic encoder, 2 for PoseNet).
     pub fn new(p: nn::Path, depth: ResNetDepth, num_input_images: i64) -> Self {
+        Self::with_init(p, depth, num_input_images, false)
+    }
+
+    /// `zero_init_residual`: torchvision's option of that name (Goyal et al., "Accurate, Large
+    /// Minibatch SGD", 2017): the last BN of every residual block starts at weight 0, so each
+    /// block starts as its shortcut. Off in torchvision and here by default; it only changes a
+    /// network trained from random weights (loaded weights overwrite it).
+    pub fn with_init(p: nn::Path, depth: ResNetDepth, num_input_images: i64, zero_init_residual: bool) -> Self {
+        let z = zero_init_residual;
         let mut c_in = 64;
         let mut stages = Vec::with_capacity(4);
         for (s, (&n, planes)) in depth
@@ -208,10 +227,10 @@ impl ResNet {
                 // torchvision: stride 2 on the first block of layer2..4
                 let stride = if b == 0 && s > 0 { 2 } else { 1 };
                 if depth.bottleneck() {
-                    blocks.push(Box::new(Bottleneck::new(&sp / b, c_in, planes, stride)));
+                    blocks.push(Box::new(Bottleneck::new(&sp / b, c_in, planes, stride, z)));
                     c_in = planes * Bottleneck::EXPANSION;
                 } else {
-                    blocks.push(Box::new(BasicBlock::new(&sp / b, c_in, planes, stride)));
+                    blocks.push(Box::new(BasicBlock::new(&sp / b, c_in, planes, stride, z)));
                     c_in = planes;
                 }
             }
@@ -337,6 +356,27 @@ mod tests {
                 [1, 512, 2, 3]
             ]
         );
+    }
+
+    /// With `zero_init_residual` every block starts as its shortcut: layer1 of a ResNet-18 (no
+    /// downsample) passes the max-pooled stem through unchanged, in training mode too; the same
+    /// weights without it do not.
+    #[test]
+    fn zero_init_residual_blocks_start_as_their_shortcut() {
+        let x = Tensor::randn([2, 3, 32, 48], (Kind::Float, Device::Cpu));
+        for (zero, identity) in [(true, true), (false, false)] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let net = ResNet::with_init(vs.root(), ResNetDepth::R18, 1, zero);
+            let f = tch::no_grad(|| net.forward_t(&x, true));
+            let pooled = f[0].max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+            let diff = (&f[1] - &pooled).abs().max().double_value(&[]);
+            assert_eq!(diff < 1e-6, identity, "zero_init_residual {zero}: layer1 − stem = {diff}");
+        }
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _net = ResNet::with_init(vs.root(), ResNetDepth::R50, 1, true);
+        let named = vs.variables();
+        assert_eq!(named["layer3.2.bn3.weight"].abs().sum(Kind::Float).double_value(&[]), 0.0);
+        assert_eq!(named["layer3.2.bn2.weight"].mean(Kind::Float).double_value(&[]), 1.0);
     }
 
     #[test]

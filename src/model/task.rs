@@ -227,12 +227,13 @@ impl ForecastTask {
         pose: PoseNet,
     ) -> Result<Self> {
         let n = objective.horizons.len();
-        let weights = &objective.loss.horizon_weights;
-        if !weights.is_empty() && weights.len() != n {
-            bail!(
-                "key `loss.horizon_weights`: {} weights for {n} horizons",
-                weights.len()
-            );
+        for (key, weights) in [
+            ("horizon_weights", &objective.loss.horizon_weights),
+            ("panoptic_horizon_weights", &objective.loss.panoptic_horizon_weights),
+        ] {
+            if !weights.is_empty() && weights.len() != n {
+                bail!("key `loss.{key}`: {} weights for {n} horizons", weights.len());
+            }
         }
         Ok(Self {
             vs,
@@ -254,10 +255,22 @@ impl ForecastTask {
     /// `loss.horizon_weights` entry of horizon Δ (listed in `data.horizons` order; a batch
     /// group may carry a subset of the horizons).
     fn horizon_weight(&self, horizon: i64) -> f64 {
+        self.weight_of(&self.loss.horizon_weights, horizon)
+    }
+
+    /// `loss.panoptic_horizon_weights` entry of horizon Δ (`horizon_weights` when empty).
+    fn panoptic_horizon_weight(&self, horizon: i64) -> f64 {
+        match self.loss.panoptic_horizon_weights.is_empty() {
+            true => self.horizon_weight(horizon),
+            false => self.weight_of(&self.loss.panoptic_horizon_weights, horizon),
+        }
+    }
+
+    fn weight_of(&self, weights: &[f64], horizon: i64) -> f64 {
         self.horizons
             .iter()
             .position(|&h| h == horizon)
-            .and_then(|k| self.loss.horizon_weights.get(k))
+            .and_then(|k| weights.get(k))
             .copied()
             .unwrap_or(1.0)
     }
@@ -454,7 +467,9 @@ impl ForecastTask {
         for (k, t) in batch.targets.iter().enumerate() {
             let o = &out[&t.horizon];
             let hw = self.horizon_weight(t.horizon);
-            let mut tot = zero();
+            let pw = self.panoptic_horizon_weight(t.horizon);
+            // this horizon's depth terms (weight hw) and panoptic terms (weight pw)
+            let (mut tot, mut pan) = (zero(), zero());
             if let Some((pl, sm)) = &photo_k[k] {
                 tot = tot + pl * w.photo + sm * w.smooth;
                 photo.add(pl * hw);
@@ -470,10 +485,10 @@ impl ForecastTask {
                 let weighted = self.loss.instance_reduction == InstanceReduction::Weighted;
                 let lc = center_loss(&o.center, &p.center, weighted.then_some(&p.center_weights))?;
                 let lo = offset_loss(&o.offset, &p.offset, weighted.then_some(&p.offset_weights))?;
-                tot = tot + &ls * w.sem + &lc * w.center + &lo * w.offset;
-                sem.add(&ls * hw);
-                cen.add(&lc * hw);
-                off.add(&lo * hw);
+                pan = pan + &ls * w.sem + &lc * w.center + &lo * w.offset;
+                sem.add(&ls * pw);
+                cen.add(&lc * pw);
+                off.add(&lo * pw);
             }
             if w.supervised_depth_on() {
                 let depth = disp_to_depth(&o.disp[0], min_d, max_d).1;
@@ -481,7 +496,7 @@ impl ForecastTask {
                 tot = &tot + &ld * w.supervised_depth;
                 dep.add(&ld * hw);
             }
-            total.add(tot * hw);
+            total.add(tot * hw + pan * pw);
         }
         let mut terms = vec![
             ("loss_photo".to_string(), photo.get(dev)),
