@@ -164,14 +164,24 @@ fn smoke_training_resume_and_export() {
         train(
             &data,
             &d,
-            &["--stop-at-step", "1", "--set", &set, "--set", "loss.horizon_weights=[2,1,1,1]"],
+            &[
+                "--stop-at-step",
+                "1",
+                "--set",
+                &set,
+                "--set",
+                "loss.horizon_weights=[2,1,1,1]",
+            ],
         );
         let m = &metrics(&d)[0];
         let t = |k: &str| m[k].as_f64().unwrap();
         let depth = t("loss_photo") + 1e-3 * t("loss_smooth");
         let panoptic = t("loss_sem") + 10.0 * t("loss_center") + 0.1 * t("loss_offset");
         assert_eq!(panoptic == 0.0, zero, "{m}");
-        assert!((t("loss") - depth - panoptic).abs() <= 1e-5 * t("loss"), "{m}");
+        assert!(
+            (t("loss") - depth - panoptic).abs() <= 1e-5 * t("loss"),
+            "{m}"
+        );
     }
 
     // the checkpoint reloads; exports load in Python and match the Rust forward

@@ -211,7 +211,12 @@ impl ResNet {
     /// Minibatch SGD", 2017): the last BN of every residual block starts at weight 0, so each
     /// block starts as its shortcut. Off in torchvision and here by default; it only changes a
     /// network trained from random weights (loaded weights overwrite it).
-    pub fn with_init(p: nn::Path, depth: ResNetDepth, num_input_images: i64, zero_init_residual: bool) -> Self {
+    pub fn with_init(
+        p: nn::Path,
+        depth: ResNetDepth,
+        num_input_images: i64,
+        zero_init_residual: bool,
+    ) -> Self {
         let z = zero_init_residual;
         let mut c_in = 64;
         let mut stages = Vec::with_capacity(4);
@@ -370,13 +375,28 @@ mod tests {
             let f = tch::no_grad(|| net.forward_t(&x, true));
             let pooled = f[0].max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
             let diff = (&f[1] - &pooled).abs().max().double_value(&[]);
-            assert_eq!(diff < 1e-6, identity, "zero_init_residual {zero}: layer1 − stem = {diff}");
+            assert_eq!(
+                diff < 1e-6,
+                identity,
+                "zero_init_residual {zero}: layer1 − stem = {diff}"
+            );
         }
         let vs = nn::VarStore::new(Device::Cpu);
         let _net = ResNet::with_init(vs.root(), ResNetDepth::R50, 1, true);
         let named = vs.variables();
-        assert_eq!(named["layer3.2.bn3.weight"].abs().sum(Kind::Float).double_value(&[]), 0.0);
-        assert_eq!(named["layer3.2.bn2.weight"].mean(Kind::Float).double_value(&[]), 1.0);
+        assert_eq!(
+            named["layer3.2.bn3.weight"]
+                .abs()
+                .sum(Kind::Float)
+                .double_value(&[]),
+            0.0
+        );
+        assert_eq!(
+            named["layer3.2.bn2.weight"]
+                .mean(Kind::Float)
+                .double_value(&[]),
+            1.0
+        );
     }
 
     #[test]

@@ -229,10 +229,16 @@ impl ForecastTask {
         let n = objective.horizons.len();
         for (key, weights) in [
             ("horizon_weights", &objective.loss.horizon_weights),
-            ("panoptic_horizon_weights", &objective.loss.panoptic_horizon_weights),
+            (
+                "panoptic_horizon_weights",
+                &objective.loss.panoptic_horizon_weights,
+            ),
         ] {
             if !weights.is_empty() && weights.len() != n {
-                bail!("key `loss.{key}`: {} weights for {n} horizons", weights.len());
+                bail!(
+                    "key `loss.{key}`: {} weights for {n} horizons",
+                    weights.len()
+                );
             }
         }
         Ok(Self {
