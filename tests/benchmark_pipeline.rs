@@ -300,7 +300,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
     // `make protocol-study` on this work folder: two variants fine-tuned from the same files,
     // scored beside the benchmark's Oracle; resumed, nothing is trained or scored again
-    let study = |variants: &str| {
+    let study_seed = |variants: &str, seed: &str| {
         Command::new(common::python())
             .arg(common::repo("tools/protocol_study.py"))
             .args([
@@ -309,12 +309,15 @@ fn benchmark_pipeline_end_to_end_and_resume() {
                 env!("CARGO_BIN_EXE_pdcast"),
                 "--variants",
                 variants,
+                "--seed",
+                seed,
             ])
             .arg("--work")
             .arg(&work)
             .output()
             .expect("running tools/protocol_study.py")
     };
+    let study = |variants: &str| study_seed(variants, "0");
     let first = ok(&study("paper_ce_current,pretrained_lr0.1"));
     for stage in [
         "check paper_ce_current",
@@ -324,14 +327,16 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
     }
     let table = std::fs::read_to_string(work.join("study/table.md")).unwrap();
-    for name in [
-        "benchmark config",
-        "paper_ce_current",
-        "pretrained_lr0.1",
-        "Last seen frame",
-    ] {
-        let r = row(&table, "second tree", name);
-        assert_eq!(r.len(), 10, "{name}: {table}");
+    for tree in ["pretraining tree", "second tree"] {
+        for name in [
+            "benchmark config",
+            "paper_ce_current",
+            "pretrained_lr0.1",
+            "Last seen frame",
+        ] {
+            let r = row(&table, tree, name);
+            assert_eq!(r.len(), 10, "{tree} {name}: {table}");
+        }
     }
     let t: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(work.join("study/table.json")).unwrap())
@@ -344,6 +349,19 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         !again.contains("benchmark: train") && !again.contains("benchmark: eval"),
         "{again}"
     );
+    // seed 1: its own folder, beside the benchmark's seed-1 PDCast and Oracle
+    ok(&study_seed("t0_weight2", "1"));
+    let t1: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("study-seed1/table.json")).unwrap(),
+    )
+    .unwrap();
+    let s1: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("eval/bench/final-seed1/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(t1["bench"]["benchmark config"], s1["horizons"]);
+    assert_eq!(t1["bench"]["Last seen frame"], s1["last_seen"]["horizons"]);
+    assert!(t1["pretrain"]["t0_weight2"]["t+1"]["pq"].is_number(), "{t1}");
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));

@@ -56,7 +56,7 @@ FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
 SEEDED = ["pdcast", "oracle"]  # trained with seeds 0 and 1: PDCast and the Last-seen model
 PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
     ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 500),
-    ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 250),
+    ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 500),
 ]
 READING = {  # --decoders-from: where the Swin models' adapters, decoders and PoseNet come from
     "swin": "the Swin models' adapters, decoders and PoseNet from the Swin model too (the simpler reading)",

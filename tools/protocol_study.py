@@ -22,12 +22,16 @@ is fine-tuned again from the same files, the same number of steps, seed 0, with 
                     1, 1, 0, 0), the depth terms at every horizon: horizons_01's panoptic
                     training with the benchmark config's depth training.
 
-Each is scored on the held-out sequences of both trees beside the benchmark's Oracle. Resumable:
+Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
+pretraining tree's (never trained on by any stage: the split to choose a recipe on) and the
+held-out sequences of both benchmark trees (the ones the benchmark reports). `--seed 1` runs the
+variants with training seed 1 beside the benchmark's seed-1 PDCast and Oracle, into
+WORK/study-seed1. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files are
 trained again, and every variant's keys are checked (`pdcast check-data`) before anything
 trains. Writes WORK/study/table.md and table.json after each variant.
 
-Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--limit N] [--tiny]
+Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--seed N] [--limit N] [--tiny]
 """
 import argparse
 import json
@@ -52,7 +56,8 @@ VARIANTS = {
     "panoptic_01": ["loss.panoptic_horizon_weights=[1,1,0,0]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
-TREES = {"bench": "benchmark tree", "seed2": "second tree"}
+TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",
+         "seed2": "second tree"}
 
 
 def main():
@@ -60,6 +65,8 @@ def main():
     p.add_argument("--work", default="checkpoints/benchmark", help="the benchmark's work folder")
     p.add_argument("--bin", default="target/release/pdcast")
     p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument("--seed", type=int, default=0, choices=[0, 1],
+                   help="training seed (the benchmark trains PDCast and the Oracle with 0 and 1)")
     p.add_argument("--limit", type=int, default=0, help="score at most N anchors per tree (0 = all)")
     p.add_argument("--tiny", action="store_true", help="the benchmark's --tiny scale (for tests)")
     a = p.parse_args()
@@ -69,11 +76,11 @@ def main():
             benchmark.die(f"--variants: unknown variant `{v}` (known: {', '.join(VARIANTS)})")
     args = ["--work", a.work, "--bin", a.bin, "--limit", str(a.limit)] + (["--tiny"] if a.tiny else [])
     b = benchmark.Bench(benchmark.checked(benchmark.parser().parse_args(args)))
-    study = b.work / "study"
+    study = b.work / ("study" if a.seed == 0 else f"study-seed{a.seed}")
     study.mkdir(exist_ok=True)
     b.timings_path, b.timings = study / "timings.json", {}  # not the benchmark's own timings
-    oracle = b.ckpt("oracle", b.steps)
-    for need in [oracle, *(b.pretrained / f for f in benchmark.pretrained_files.FILES)]:
+    oracle, reference = b.ckpt("oracle", b.steps, seed=a.seed), b.ckpt("pdcast", b.steps, seed=a.seed)
+    for need in [oracle, reference, *(b.pretrained / f for f in benchmark.pretrained_files.FILES)]:
         if not need.is_file():
             benchmark.die(f"{need}: missing; run `make benchmark` (or tools/benchmark.py with the same "
                           "--work) first")
@@ -81,21 +88,26 @@ def main():
         b.run(f"check {v}", ["check-data", "--config", b.config("pdcast"), *b.sets("bench"), *sets(v)],
               log=study / "check.log")
     table = {tree: {} for tree in TREES}
-    for tree in TREES:  # the benchmark's own seed-0 PDCast, as the reference row
-        mj = b.work / "eval" / tree / "final" / "metrics.json"
-        if mj.is_file():
-            table[tree]["benchmark config"] = json.loads(mj.read_text())["horizons"]
+    for tree in TREES:  # the benchmark's own PDCast of this seed, as the reference row
+        mj = b.work / "eval" / tree / ("final" if a.seed == 0 else f"final-seed{a.seed}") / "metrics.json"
+        if tree == "pretrain" or not mj.is_file():  # the benchmark does not score this split
+            j = b.score(tree, "benchmark config", [reference, oracle], study / "eval" / tree / "benchmark_config")
+        else:
+            j = json.loads(mj.read_text())
+        table[tree]["benchmark config"] = j["horizons"]
+        table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
     done = []
     for v in names:
         final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
-        b.fine_tune(f"train {v}", "pdcast", final, sets(v), study / "runs" / f"{v}.log")
+        b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
+                    study / "runs" / f"{v}.log")
         for tree in TREES:
             j = b.score(tree, v, [final, oracle], study / "eval" / tree / v)
             table[tree][v] = j["horizons"]
             table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]
         done.append(v)  # the tables after every variant, so a stopped study still shows its runs
         write(study / "table.json", json.dumps(table, indent=1) + "\n")
-        write(study / "table.md", "\n".join(lines(table, done, b.steps)) + "\n")
+        write(study / "table.md", "\n".join(lines(table, done, b.steps, a.seed)) + "\n")
     print(f"protocol-study: wrote {study / 'table.md'}")
 
 
@@ -109,12 +121,12 @@ def sets(variant):
     return [x for kv in VARIANTS[variant] for x in ("--set", kv)]
 
 
-def lines(table, names, steps):
+def lines(table, names, steps, seed):
     L = []
     for tree, label in TREES.items():
         rows = table[tree]
         order = [n for n in ["benchmark config", *names, benchmark.LAST_SEEN] if n in rows]
-        L += [f"PDCast after {steps} fine-tuning steps (seed 0), held-out sequences of the {label}:", "",
+        L += [f"PDCast after {steps} fine-tuning steps (seed {seed}), validation sequences of the {label}:", "",
               "| run | PQ t+0 | PQ t+1 | PQ t+3 | PQ t+5 | PDC-Q t+1 | PDC-Q t+3 | PDC-Q t+5 | "
               "PQ t+1 − last seen | RMSE t+1 (m) |", "|---|" + "---:|" * 9]
         last = rows[benchmark.LAST_SEEN]

@@ -4,6 +4,9 @@
 # CoDEPS(+) reading one past frame at Δ = 0 only (its forecasting block passes frame t through
 # there, so it is CoDEPS itself and the block gets no gradient), trained on the pretraining tree
 # with the same loss and photometric sources (t±3) as configs/bench/pretrain_swin.yaml.
+# zero_init_residual (torchvision's option: every block starts as its shortcut) and 500 steps:
+# with the default init and 250 steps the depth map collapsed to one constant; with both it
+# learns depth between steps 250 and 400 (docs/results.md, "The CoDEPS stage 0").
 name: bench_pretrain_codeps
 seed: 0
 device: auto
@@ -11,6 +14,7 @@ model:
   name: codeps_plus
   codeps_plus:
     past_frames: 1
+    zero_init_residual: true
 data:
   kind: kitti360
   root: data/synthetic/pretrain_kitti360
@@ -31,7 +35,7 @@ optim:
 schedule:
   kind: constant
 train:
-  steps: 250
+  steps: 500
   checkpoint_every: 50
   keep_last: 1
   keep_best: false
