@@ -53,6 +53,7 @@ MODELS = [  # (config stem = model name, name in the paper's tables)
     ("oracle", "Oracle"),
 ]
 FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
+SCORED = "[0,1,3,5]"  # the horizons every model is scored at (the paper's Δ)
 SEEDED = ["pdcast", "oracle"]  # trained with seeds 0 and 1: PDCast and the Last-seen model
 PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
     ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 500),
@@ -247,7 +248,8 @@ class Bench:
         its metrics.json is newer than every checkpoint; returns that metrics.json, parsed."""
         mj = out / "metrics.json"
         if not (mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
-            args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree)]
+            args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree),
+                    "--set", f"data.horizons={SCORED}"]  # the paper's horizons, whatever trained
             for c in ckpts:
                 args += ["--checkpoint", c]
             if self.a.limit:
@@ -441,7 +443,9 @@ class Bench:
             f"{READING[self.a.decoders_from]}, CoDEPS(+) the whole CoDEPS model; every temporal and "
             "forecasting module is new.",
             f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
-            "steps of batch 2, k = 4 past frames, Δ ∈ {0, 1, 3, 5}, Adam 3e-4 constant; CoDEPS "
+            "steps of batch 2, k = 4 past frames, Adam 3e-4 constant; the forecasters trained on "
+            f"Δ ∈ {{{', '.join(map(str, horizons('pdcast')))}}} and the Oracle on "
+            f"{{{', '.join(map(str, horizons('oracle')))}}}, every model scored at Δ ∈ {{0, 1, 3, 5}}; CoDEPS "
             "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
             "`forecast.init: copy` for PDCast and [Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
             "trained with seeds 0 and 1.",
@@ -590,6 +594,19 @@ def mean_tree(trees):
 
 def num(v):
     return "–" if v is None else f"{v:.2f}"
+
+
+def horizons(model):
+    """`data.horizons` of configs/bench/MODEL.yaml: the Δ it trains on."""
+    path = Path(__file__).resolve().parent.parent / "configs" / "bench" / f"{model}.yaml"
+    inside = False
+    for line in path.read_text().splitlines():
+        code = line.split("#", 1)[0].rstrip()
+        if code and not code.startswith(" "):
+            inside = code.startswith("data:")
+        elif inside and code.strip().startswith("horizons:"):
+            return [int(x) for x in code.split("[", 1)[1].rstrip("]").split(",")]
+    die(f"{path}: no data.horizons")
 
 
 def loss_section(path):

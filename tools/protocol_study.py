@@ -7,20 +7,20 @@ is fine-tuned again from the same files, the same number of steps, seed 0, with 
 
 - paper_ce          the paper's bootstrapped cross-entropy (hardest 20 %) at every horizon;
 - paper_ce_current  the same, mined at Δ = 0 only (`hard_pixel_mining.horizons: current`);
-- t0_weight2        horizon weights 2, 1, 1, 1 (the reading of frame t counts twice);
 - temporal_default  a random temporal module (`temporal.init: default`, not `copy`);
 - forecast_default  a forecaster with tch's default init (`forecast.init: default`, not `copy`);
 - pretrained_lr0.1  the learning rate × 0.1 for the parts stage 0 gave (encoder, adapter,
                     decoders, PoseNet); the temporal module and the forecaster at the full rate;
 - forecast_lr0.1    the learning rate × 0.1 for the forecaster only (it starts as an exact copy of
                     F_t; a slower forecaster leaves that copy more slowly);
-- horizons_01       trained on Δ ∈ {0, 1} only, scored at every horizon (the recursion unrolled
-                    past what it was trained on);
+- paper_horizons    trained on the paper's Δ ∈ {0, 1, 3, 5}, not the benchmark's {0, 1} (the
+                    benchmark config until 2026-12-24);
+and on the paper's horizons, with their weights:
+- t0_weight2        horizon weights 2, 1, 1, 1 (the reading of frame t counts twice);
 - far_weight0.25    horizon weights 1, 1, 0.25, 0.25 (t+3 and t+5 still trained, at a quarter of
-                    the weight: between the benchmark config and horizons_01);
+                    the weight);
 - panoptic_01       the panoptic terms at Δ ∈ {0, 1} only (`loss.panoptic_horizon_weights`
-                    1, 1, 0, 0), the depth terms at every horizon: horizons_01's panoptic
-                    training with the benchmark config's depth training.
+                    1, 1, 0, 0), the depth terms at every horizon.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
 pretraining tree's (never trained on by any stage: the split to choose a recipe on) and the
@@ -42,18 +42,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import benchmark  # noqa: E402
 
 PRETRAINED = ["encoder.", "adapter.", "depth_head.", "semantic_head.", "instance_head.", "pose."]
+PAPER_HORIZONS = "data.horizons=[0,1,3,5]"
 VARIANTS = {
     "paper_ce": ["loss.hard_pixel_mining.top_k_ratio=0.2"],
     "paper_ce_current": ["loss.hard_pixel_mining.top_k_ratio=0.2",
                          "loss.hard_pixel_mining.horizons=current"],
-    "t0_weight2": ["loss.horizon_weights=[2,1,1,1]"],
     "temporal_default": ["model.temporal.init=default"],
     "forecast_default": ["model.forecast.init=default"],
     "pretrained_lr0.1": ["optim.groups=[" + ",".join(f"{{prefix: {p}, lr_mult: 0.1}}" for p in PRETRAINED) + "]"],
     "forecast_lr0.1": ["optim.groups=[{prefix: forecast., lr_mult: 0.1}]"],
-    "horizons_01": ["data.horizons=[0,1]"],
-    "far_weight0.25": ["loss.horizon_weights=[1,1,0.25,0.25]"],
-    "panoptic_01": ["loss.panoptic_horizon_weights=[1,1,0,0]"],
+    "paper_horizons": [PAPER_HORIZONS],
+    "t0_weight2": [PAPER_HORIZONS, "loss.horizon_weights=[2,1,1,1]"],
+    "far_weight0.25": [PAPER_HORIZONS, "loss.horizon_weights=[1,1,0.25,0.25]"],
+    "panoptic_01": [PAPER_HORIZONS, "loss.panoptic_horizon_weights=[1,1,0,0]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

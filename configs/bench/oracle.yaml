@@ -27,6 +27,8 @@ data:
   root: data/synthetic/bench_kitti360
   resize: [64, 192]
   past_frames: 4
+  # the paper's four horizons: the Oracle reads each target frame, so it keeps four reading
+  # targets per sample (the forecasters train on {0, 1}; fewer would weaken the Last-seen row)
   horizons: [0, 1, 3, 5]
   # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
