@@ -101,10 +101,11 @@ benchmark: build
 
 # Item by item, what the loss and the fine-tuning choices do under the benchmark's protocol:
 # PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored
-# beside its Oracle (docs/results.md); resumable. VARIANTS=paper_ce,forecast_lr0.1,... About 9
-# minutes a variant on 2 CPU cores.
+# beside its Oracle of the same seed on the pretraining tree's validation split (the one to choose
+# on) and both held-out splits (docs/results.md); resumable. VARIANTS=paper_horizons,... SEED=1
+# (beside the benchmark's seed-1 runs). 5-10 minutes a variant on 2 CPU cores.
 protocol-study: build
-	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS))
+	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS)) $(if $(SEED),--seed $(SEED))
 
 # Does self-supervised depth emerge? Depth-and-pose-only runs of the single-frame model, scored
 # every 250 steps (docs/results.md); resumable. STEPS= (default 2000), VARIANTS=posenet,exact,...,

@@ -443,9 +443,9 @@ class Bench:
             f"{READING[self.a.decoders_from]}, CoDEPS(+) the whole CoDEPS model; every temporal and "
             "forecasting module is new.",
             f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
-            "steps of batch 2, k = 4 past frames, Adam 3e-4 constant; the forecasters trained on "
-            f"Δ ∈ {{{', '.join(map(str, horizons('pdcast')))}}} and the Oracle on "
-            f"{{{', '.join(map(str, horizons('oracle')))}}}, every model scored at Δ ∈ {{0, 1, 3, 5}}; CoDEPS "
+            "steps of batch 2, k = 4 past frames, Adam 3e-4 constant; trained on Δ ∈ "
+            + ", ".join("{" + ", ".join(map(str, horizons(m))) + "} (" + name + ")" for m, name in MODELS)
+            + " (docs/results.md, \"The training horizons\"), every model scored at Δ ∈ {0, 1, 3, 5}; CoDEPS "
             "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
             "`forecast.init: copy` for PDCast and [Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
             "trained with seeds 0 and 1.",

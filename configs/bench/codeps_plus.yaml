@@ -19,10 +19,11 @@ data:
   root: data/synthetic/bench_kitti360
   resize: [64, 192]
   past_frames: 4
-  # trained on Δ ∈ {0, 1}, the recursion unrolled to t+3 / t+5 at evaluation (tools/benchmark.py
-  # scores Δ ∈ {0, 1, 3, 5}); chosen over the paper's {0, 1, 3, 5} on the pretraining tree's
-  # validation split, two seeds (docs/results.md, "The training horizons"); every forecaster alike
-  horizons: [0, 1]
+  # the paper's Δ ∈ {0, 1, 3, 5}: trained on {0, 1} (as PDCast and [Depth + PS](+) are), CoDEPS(+)'s
+  # residual recursion runs away at t+3 / t+5 (PQ 12.6 at t+5), and on the pretraining tree's
+  # validation split it beats the Last seen frame in fewer measures than with {0, 1, 3, 5}
+  # (docs/results.md, "The training horizons")
+  horizons: [0, 1, 3, 5]
   # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
   batch_size: 2

@@ -42,7 +42,7 @@ data:
   past_frames: 4
   # trained on Δ ∈ {0, 1}, the recursion unrolled to t+3 / t+5 at evaluation (tools/benchmark.py
   # scores Δ ∈ {0, 1, 3, 5}); chosen over the paper's {0, 1, 3, 5} on the pretraining tree's
-  # validation split, two seeds (docs/results.md, "The training horizons"); every forecaster alike
+  # validation split (docs/results.md, "The training horizons"); CoDEPS(+) keeps {0, 1, 3, 5}
   horizons: [0, 1]
   # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
