@@ -25,8 +25,15 @@ fn shipped_configs_parse() {
         n += 1;
     }
     assert!(n >= 12);
-    // the benchmark's models share one budget: data, optimiser, schedule, loss, steps
-    let load = |m: &str| Config::load(Path::new(&format!("{bench}/{m}.yaml")), &[]).unwrap();
+    // the benchmark's models share one budget: data (but the training horizons), optimiser,
+    // schedule, loss, steps; each trains on Δ 0 and 1 at least, all within the scored {0, 1, 3, 5}
+    let load = |m: &str| {
+        let mut c = Config::load(Path::new(&format!("{bench}/{m}.yaml")), &[]).unwrap();
+        let h = std::mem::take(&mut c.data.horizons);
+        assert!(h.starts_with(&[0, 1]), "{m}: {h:?}");
+        assert!(h.iter().all(|d| [0, 1, 3, 5].contains(d)), "{m}: {h:?}");
+        c
+    };
     let p = load("pdcast");
     for m in ["codeps_plus", "depth_ps_plus", "oracle"] {
         let c = load(m);
