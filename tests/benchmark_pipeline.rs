@@ -361,7 +361,10 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     .unwrap();
     assert_eq!(t1["bench"]["benchmark config"], s1["horizons"]);
     assert_eq!(t1["bench"]["Last seen frame"], s1["last_seen"]["horizons"]);
-    assert!(t1["pretrain"]["t0_weight2"]["t+1"]["pq"].is_number(), "{t1}");
+    assert!(
+        t1["pretrain"]["t0_weight2"]["t+1"]["pq"].is_number(),
+        "{t1}"
+    );
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));
