@@ -43,6 +43,8 @@ import sys
 import time
 from pathlib import Path
 
+import yaml
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pretrained_files  # noqa: E402
 
@@ -599,14 +601,10 @@ def num(v):
 def horizons(model):
     """`data.horizons` of configs/bench/MODEL.yaml: the Δ it trains on."""
     path = Path(__file__).resolve().parent.parent / "configs" / "bench" / f"{model}.yaml"
-    inside = False
-    for line in path.read_text().splitlines():
-        code = line.split("#", 1)[0].rstrip()
-        if code and not code.startswith(" "):
-            inside = code.startswith("data:")
-        elif inside and code.strip().startswith("horizons:"):
-            return [int(x) for x in code.split("[", 1)[1].rstrip("]").split(",")]
-    die(f"{path}: no data.horizons")
+    h = (yaml.safe_load(path.read_text()).get("data") or {}).get("horizons")
+    if not h:
+        die(f"{path}: no data.horizons")
+    return h
 
 
 def loss_section(path):
