@@ -608,27 +608,21 @@ def horizons(model):
 
 
 def loss_section(path):
-    """The `loss:` block of a bench config as dotted `key: value` pairs (comments dropped)."""
-    out, stack = [], []
-    inside = False
-    for line in path.read_text().splitlines():
-        code = line.split("#", 1)[0].rstrip()
-        if not code.strip():
-            continue
-        indent = len(code) - len(code.lstrip())
-        if indent == 0:
-            inside = code.startswith("loss:")
-            stack = []
-            continue
-        if not inside:
-            continue
-        key, _, value = code.strip().partition(":")
-        stack = [(i, k) for i, k in stack if i < indent]
-        if value.strip():
-            out.append(".".join([k for _, k in stack] + [key]) + ": " + value.strip())
-        else:
-            stack.append((indent, key))
-    return ", ".join(out)
+    """The `loss:` block of a bench config as dotted `key: value` pairs, in the file's order."""
+    def scalar(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        return str(v)
+
+    def pairs(d, prefix):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from pairs(v, f"{prefix}{k}.")
+            else:
+                yield f"{prefix}{k}: {scalar(v)}"
+    return ", ".join(pairs(yaml.safe_load(path.read_text()).get("loss") or {}, ""))
 
 
 def table_head(head):

@@ -55,6 +55,10 @@ VARIANTS = {
     "t0_weight2": [PAPER_HORIZONS, "loss.horizon_weights=[2,1,1,1]"],
     "far_weight0.25": [PAPER_HORIZONS, "loss.horizon_weights=[1,1,0.25,0.25]"],
     "panoptic_01": [PAPER_HORIZONS, "loss.panoptic_horizon_weights=[1,1,0,0]"],
+    "photo2": ["loss.weights.photo=2", "loss.weights.smooth=0.002"],
+    "p01_depth_t0w2": [PAPER_HORIZONS, "loss.horizon_weights=[2,1,1,1]",
+                       "loss.panoptic_horizon_weights=[1,1,0,0]"],
+    "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",
