@@ -445,7 +445,7 @@ class Bench:
             f"{READING[self.a.decoders_from]}, CoDEPS(+) the whole CoDEPS model; every temporal and "
             "forecasting module is new.",
             f"- Fine-tuning budget, the same for every model (configs/bench/*.yaml): {self.steps} optimiser "
-            "steps of batch 2, k = 4 past frames, Adam 3e-4 constant; trained on Δ ∈ "
+            f"steps of batch 2, k = 4 past frames, {optimiser(self.config('pdcast'))}; trained on Δ ∈ "
             + ", ".join("{" + ", ".join(map(str, horizons(m))) + "} (" + name + ")" for m, name in MODELS)
             + " (docs/results.md, \"The training horizons\"), every model scored at Δ ∈ {0, 1, 3, 5}; CoDEPS "
             "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
@@ -605,6 +605,19 @@ def horizons(model):
     if not h:
         die(f"{path}: no data.horizons")
     return h
+
+
+def optimiser(path):
+    """The optimiser and schedule of a bench config, in words: `Adam 3e-4, cosine decay to 0`."""
+    y = yaml.safe_load(path.read_text())
+    o, s = y.get("optim") or {}, y.get("schedule") or {}
+    lr = f"{float(o.get('lr', 1e-4)):.0e}".replace("e-0", "e-")
+    kind = s.get("kind", "constant")
+    if kind != "constant":
+        kind = f"{kind} decay to {s.get('min_lr', 0):g} over the steps"
+        if s.get("warmup_steps"):
+            kind += f" after {s['warmup_steps']} warm-up steps"
+    return f"{str(o.get('kind', 'adam')).capitalize()} {lr}, {kind}"
 
 
 def loss_section(path):

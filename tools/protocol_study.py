@@ -58,6 +58,7 @@ VARIANTS = {
     "photo2": ["loss.weights.photo=2", "loss.weights.smooth=0.002"],
     "p01_depth_t0w2": [PAPER_HORIZONS, "loss.horizon_weights=[2,1,1,1]",
                        "loss.panoptic_horizon_weights=[1,1,0,0]"],
+    "depth_t0w2": ["loss.horizon_weights=[2,1]", "loss.panoptic_horizon_weights=[1,1]"],
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]

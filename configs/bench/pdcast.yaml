@@ -1,7 +1,7 @@
 # `make benchmark` (tools/benchmark.py): PDCast on the synthetic KITTI-360 benchmark tree, the
 # budget shared by every configs/bench/*.yaml: 64×192, batch 2, k = 4 past frames,
 # trained on Δ ∈ {0, 1} (CoDEPS(+) and the Oracle on {0, 1, 3, 5}), scored on {0, 1, 3, 5},
-# Adam 3e-4, one loss (plain CE), `train.steps` × BENCH_SCALE fine-tuning steps
+# Adam 3e-4 with a cosine decay, one loss (plain CE), `train.steps` × BENCH_SCALE fine-tuning steps
 # from the pretrained files of stage 0 (configs/bench/pretrain_*.yaml), loaded through the same
 # `model.init` blocks as configs/pdcast_kitti360.yaml (paths relative to the benchmark's work
 # folder, where the benchmark runs). Decoders (CoDEPS depth / semantic / instance heads) and
@@ -60,7 +60,10 @@ optim:
   kind: adam
   lr: 3.0e-4
 schedule:
-  kind: constant
+  # cosine decay to 0 over the fine-tuning, every bench model: at a constant 3e-4 the last
+  # iterate's depth RMSE jumps by up to 1.3 m between checkpoints 25 steps apart, more than any
+  # difference the benchmark measures (docs/results.md, "The fine-tuning schedule")
+  kind: cosine
 train:
   steps: 250
   checkpoint_every: 50
