@@ -103,7 +103,8 @@ benchmark: build
 # PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored
 # beside its Oracle of the same seed on the pretraining tree's validation split (the one to choose
 # on) and both held-out splits (docs/results.md); resumable. VARIANTS=paper_horizons,... SEED=1
-# (beside the benchmark's seed-1 runs). 5-10 minutes a variant on 2 CPU cores.
+# (beside the benchmark's seed-1 runs); VARIANTS=none scores the reference rows alone. 5-10 minutes
+# a variant on 2 CPU cores.
 protocol-study: build
 	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS)) $(if $(SEED),--seed $(SEED))
 

@@ -20,7 +20,15 @@ and on the paper's horizons, with their weights:
 - far_weight0.25    horizon weights 1, 1, 0.25, 0.25 (t+3 and t+5 still trained, at a quarter of
                     the weight);
 - panoptic_01       the panoptic terms at Δ ∈ {0, 1} only (`loss.panoptic_horizon_weights`
-                    1, 1, 0, 0), the depth terms at every horizon.
+                    1, 1, 0, 0), the depth terms at every horizon;
+and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-tuning schedule"):
+- photo2            the photometric and smoothness weights × 2;
+- p01_depth_t0w2    panoptic_01 with the depth terms of Δ = 0 at weight 2 (2, 1, 1, 1);
+- depth_t0w2        horizon weights 2, 1 for the depth terms, 1, 1 for the panoptic ones;
+- depth_lr2         the depth decoder's learning rate × 2;
+- t0_weight2_01     horizon weights 2, 1 (every term of Δ = 0 counts twice);
+- panoptic_t0w2     the panoptic terms of Δ = 0 at weight 2, the depth terms at 1, 1.
+`--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
 pretraining tree's (never trained on by any stage: the split to choose a recipe on) and the
@@ -59,6 +67,8 @@ VARIANTS = {
     "p01_depth_t0w2": [PAPER_HORIZONS, "loss.horizon_weights=[2,1,1,1]",
                        "loss.panoptic_horizon_weights=[1,1,0,0]"],
     "depth_t0w2": ["loss.horizon_weights=[2,1]", "loss.panoptic_horizon_weights=[1,1]"],
+    "t0_weight2_01": ["loss.horizon_weights=[2,1]"],
+    "panoptic_t0w2": ["loss.panoptic_horizon_weights=[2,1]"],
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
@@ -76,7 +86,7 @@ def main():
     p.add_argument("--limit", type=int, default=0, help="score at most N anchors per tree (0 = all)")
     p.add_argument("--tiny", action="store_true", help="the benchmark's --tiny scale (for tests)")
     a = p.parse_args()
-    names = a.variants.split(",")
+    names = [] if a.variants in ("", "none") else a.variants.split(",")  # none: the reference rows only
     for v in names:
         if v not in VARIANTS:
             benchmark.die(f"--variants: unknown variant `{v}` (known: {', '.join(VARIANTS)})")
@@ -103,6 +113,8 @@ def main():
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
     done = []
+    write(study / "table.json", json.dumps(table, indent=1) + "\n")  # the reference rows alone
+    write(study / "table.md", "\n".join(lines(table, done, b.steps, a.seed)) + "\n")
     for v in names:
         final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
         b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
