@@ -93,8 +93,9 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
 # configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with two
 # seeds); eval, tables and plots; resumable (run it again after an interruption). At 250
-# fine-tuning steps an estimated 105 minutes on the 2-core machine of the last full report and
-# 3.2 hours on one 2.1-2.6x slower per step (docs/results.md), run alone after the build; BENCH_SCALE=N trains N times longer.
+# fine-tuning steps 38.5 minutes measured on a fast 2-core machine (2026-12-24), an estimated 95-100 on one
+# 2.2-3.3x slower per step (docs/results.md), run alone after the build; BENCH_SCALE=N trains N
+# times longer.
 BENCH_SCALE ?= 1
 benchmark: build
 	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)

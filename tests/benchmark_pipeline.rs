@@ -349,7 +349,16 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         !again.contains("benchmark: train") && !again.contains("benchmark: eval"),
         "{again}"
     );
-    // seed 1: its own folder, beside the benchmark's seed-1 PDCast and Oracle
+    // seed 1: its own folder, beside the benchmark's seed-1 PDCast and Oracle; `none` scores
+    // the reference rows alone and trains nothing
+    let none = ok(&study_seed("none", "1"));
+    assert!(!none.contains("benchmark: train"), "{none}");
+    let t1: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("study-seed1/table.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(t1["pretrain"]["benchmark config"]["t+1"]["pq"].is_number(), "{t1}");
+    assert!(t1["pretrain"].get("t0_weight2").is_none(), "{t1}");
     ok(&study_seed("t0_weight2", "1"));
     let t1: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(work.join("study-seed1/table.json")).unwrap(),
