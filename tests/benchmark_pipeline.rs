@@ -357,7 +357,10 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         &std::fs::read_to_string(work.join("study-seed1/table.json")).unwrap(),
     )
     .unwrap();
-    assert!(t1["pretrain"]["benchmark config"]["t+1"]["pq"].is_number(), "{t1}");
+    assert!(
+        t1["pretrain"]["benchmark config"]["t+1"]["pq"].is_number(),
+        "{t1}"
+    );
     assert!(t1["pretrain"].get("t0_weight2").is_none(), "{t1}");
     ok(&study_seed("t0_weight2", "1"));
     let t1: serde_json::Value = serde_json::from_str(

@@ -117,8 +117,7 @@ def main():
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
     done = []
-    write(study / "table.json", json.dumps(table, indent=1) + "\n")  # the reference rows alone
-    write(study / "table.md", "\n".join(lines(table, done, b.steps, a.seed)) + "\n")
+    save(study, table, done, b.steps, a.seed)  # the reference rows alone
     for v in names:
         final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
         b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
@@ -128,9 +127,13 @@ def main():
             table[tree][v] = j["horizons"]
             table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]
         done.append(v)  # the tables after every variant, so a stopped study still shows its runs
-        write(study / "table.json", json.dumps(table, indent=1) + "\n")
-        write(study / "table.md", "\n".join(lines(table, done, b.steps, a.seed)) + "\n")
+        save(study, table, done, b.steps, a.seed)
     print(f"protocol-study: wrote {study / 'table.md'}")
+
+
+def save(study, table, done, steps, seed):
+    write(study / "table.json", json.dumps(table, indent=1) + "\n")
+    write(study / "table.md", "\n".join(lines(table, done, steps, seed)) + "\n")
 
 
 def write(path, text):
