@@ -33,6 +33,7 @@ Usage: python tools/benchmark.py [--scale S] [--work DIR] [--results FILE] [--ti
 """
 import argparse
 import datetime
+import functools
 import json
 import math
 import os
@@ -598,10 +599,16 @@ def num(v):
     return "–" if v is None else f"{v:.2f}"
 
 
+@functools.lru_cache(maxsize=None)
+def bench_config(path):
+    """A config file as parsed YAML, read once per run (the report asks it several things)."""
+    return yaml.safe_load(Path(path).read_text()) or {}
+
+
 def horizons(model):
     """`data.horizons` of configs/bench/MODEL.yaml: the Δ it trains on."""
     path = Path(__file__).resolve().parent.parent / "configs" / "bench" / f"{model}.yaml"
-    h = (yaml.safe_load(path.read_text()).get("data") or {}).get("horizons")
+    h = (bench_config(path).get("data") or {}).get("horizons")
     if not h:
         die(f"{path}: no data.horizons")
     return h
@@ -609,7 +616,7 @@ def horizons(model):
 
 def optimiser(path):
     """The optimiser and schedule of a bench config, in words: `Adam 3e-4, cosine decay to 0`."""
-    y = yaml.safe_load(path.read_text())
+    y = bench_config(path)
     o, s = y.get("optim") or {}, y.get("schedule") or {}
     lr = f"{float(o.get('lr', 1e-4)):.0e}".replace("e-0", "e-")
     kind = s.get("kind", "constant")
@@ -635,7 +642,7 @@ def loss_section(path):
                 yield from pairs(v, f"{prefix}{k}.")
             else:
                 yield f"{prefix}{k}: {scalar(v)}"
-    return ", ".join(pairs(yaml.safe_load(path.read_text()).get("loss") or {}, ""))
+    return ", ".join(pairs(bench_config(path).get("loss") or {}, ""))
 
 
 def table_head(head):

@@ -40,9 +40,7 @@ optim:
   kind: adam
   lr: 3.0e-4
 schedule:
-  # cosine decay to 0 over the fine-tuning, every bench model: at a constant 3e-4 the last
-  # iterate's depth RMSE jumps by up to 1.3 m between checkpoints 25 steps apart, more than any
-  # difference the benchmark measures (docs/results.md, "The fine-tuning schedule")
+  # cosine decay to 0, as every bench model (configs/bench/pdcast.yaml says why)
   kind: cosine
 train:
   steps: 250
