@@ -76,7 +76,7 @@ impl Ddp {
     /// value; a value may be a long list, one item per line). Each rank posts its values to
     /// the rendezvous store and reads every other rank's; the error names the ranks and what
     /// differs (for lists, the items some ranks lack), instead of a misaligned bucket or a hang
-    /// in a later collective.
+    /// in a later collective. Rank 0 returns last, once every rank has read the values.
     pub fn check_agreement(&self, what: &str, facts: &[(&str, String)]) -> Result<()> {
         let (me, world) = (self.rank(), self.world());
         for (k, (_, v)) in facts.iter().enumerate() {
@@ -93,6 +93,18 @@ impl Ddp {
             if all.iter().any(|v| v != &all[0]) {
                 problems.push(format!("{name}: {}", describe_difference(&all)));
             }
+        }
+        // rank 0 hosts the store: it returns (and may exit on the error below) only after
+        // every rank has read all it needs, or a rank that reads more slowly would see the
+        // store close instead of the disagreement
+        let read = |r: usize| format!("agree/{what}/read/{r}");
+        match me {
+            0 => {
+                for r in 1..world {
+                    fetch_text(&self.pg, &read(r))?;
+                }
+            }
+            _ => post_text(&self.pg, &read(me), "1")?,
         }
         if !problems.is_empty() {
             bail!(
