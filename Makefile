@@ -91,20 +91,21 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # The paper's Table I on synthetic KITTI-360 (docs/results.md): trees; stage 0, the paper's
 # pretrained weights stood in for by single-frame models trained on their own tree and written
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
-# configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with two
-# seeds); eval, tables and plots; resumable (run it again after an interruption). At 250
+# configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with
+# BENCH_SEEDS training seeds, 3 by default); eval, tables and plots; resumable (run it again after an interruption). At 250
 # fine-tuning steps 38.5 minutes measured on a fast 2-core machine (2026-12-24), an estimated 95-100 on one
 # 2.2-3.3x slower per step (docs/results.md), run alone after the build; BENCH_SCALE=N trains N
 # times longer.
 BENCH_SCALE ?= 1
+BENCH_SEEDS ?= 3
 benchmark: build
-	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE)
+	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE) --seeds $(BENCH_SEEDS)
 
 # Item by item, what the loss and the fine-tuning choices do under the benchmark's protocol:
 # PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored
 # beside its Oracle of the same seed on the pretraining tree's validation split (the one to choose
 # on) and both held-out splits (docs/results.md); resumable. VARIANTS=paper_horizons,... SEED=1
-# (beside the benchmark's seed-1 runs); VARIANTS=none scores the reference rows alone. 5-10 minutes
+# (beside the benchmark's seed-1 runs; any of its seeds); VARIANTS=none scores the reference rows alone. 5-10 minutes
 # a variant on 2 CPU cores.
 protocol-study: build
 	$(VPY) tools/protocol_study.py $(if $(VARIANTS),--variants $(VARIANTS)) $(if $(SEED),--seed $(SEED))

@@ -1,9 +1,9 @@
 //! `make benchmark` at a tiny scale (`tools/benchmark.py --tiny`: 2 steps on 2-sequence trees),
 //! so the pipeline cannot rot: trees, stage 0 (the single-frame models and the pretrained files
 //! written through tools/convert_weights.py, loaded by every model's `model.init`), the four
-//! models' step-0 and fine-tuned checkpoints (PDCast and the Oracle with two seeds), the evals,
+//! models' step-0 and fine-tuned checkpoints (PDCast and the Oracle with three seeds), the evals,
 //! the report written between its markers (the hand-written text around it kept), its tables
-//! equal to the evals' metrics.json (two-seed rows the mean of their seeds), the plots, and the
+//! equal to the evals' metrics.json (seeded rows the mean of their seeds), the plots, and the
 //! resume that skips finished stages.
 mod common;
 
@@ -69,8 +69,11 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "train oracle",
         "train pdcast seed1",
         "train oracle seed1",
+        "train pdcast seed2",
+        "train oracle seed2",
         "eval seed2 final",
         "eval seed2 final-seed1",
+        "eval seed2 final-seed2",
     ] {
         assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
     }
@@ -213,21 +216,25 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "{h}"
         );
     }
-    // the two-seed rows: the mean of seed 0 (the eval above) and seed 1 (its own eval)
-    let j1: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(work.join("eval/bench/final-seed1/metrics.json")).unwrap(),
-    )
-    .unwrap();
+    // the seeded rows: the mean of seed 0 (the eval above) and seeds 1 and 2 (their own evals)
+    let seed_eval = |s: u32| -> serde_json::Value {
+        let path = work.join(format!("eval/bench/final-seed{s}/metrics.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let (j1, j2) = (seed_eval(1), seed_eval(2));
     assert_eq!(j1["model"], "pdcast");
     assert_eq!(j1["rows"][0]["model"], "oracle");
+    assert!(md.contains("the mean of three training seeds (0, 1 and 2)"));
     let mean = row(&md, heading, "PDCast");
     let s1 = row(&md, heading, "PDCast seed 1");
+    let s2 = row(&md, heading, "PDCast seed 2");
     for (k, h) in ["t+0", "t+1", "t+3", "t+5"].iter().enumerate() {
         let pq = |v: &serde_json::Value| v["horizons"][h]["pq"].as_f64().unwrap();
         assert_eq!(s1[2 + 3 * k], format!("{:.2}", pq(&j1)), "{h}");
+        assert_eq!(s2[2 + 3 * k], format!("{:.2}", pq(&j2)), "{h}");
         let cell: f64 = mean[2 + 3 * k].parse().unwrap();
         assert!(
-            (cell - (pq(&j) + pq(&j1)) / 2.0).abs() < 0.0051,
+            (cell - (pq(&j) + pq(&j1) + pq(&j2)) / 3.0).abs() < 0.0051,
             "{h}: {cell}"
         );
     }
@@ -281,6 +288,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "train ",
         "eval bench",
         "eval seed2 final-seed1",
+        "eval seed2 final-seed2",
         "pretrained files",
     ] {
         assert!(
@@ -298,6 +306,9 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = bench(&work, &results, &["--scale", "-1"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: "));
+    let bad = bench(&work, &results, &["--seeds", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: BENCH_SEEDS"));
     // `make protocol-study` on this work folder: two variants fine-tuned from the same files,
     // scored beside the benchmark's Oracle; resumed, nothing is trained or scored again
     let study_seed = |variants: &str, seed: &str| {

@@ -21,11 +21,12 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
 3. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
    initialisation (`pdcast train --stop-at-step 0`: the pretrained files loaded) and its
    fine-tuning run (`train.steps` × BENCH_SCALE steps, the same for every model); PDCast and the
-   Oracle (the single-frame model behind the Last-seen row) a second time with seed 1;
+   Oracle (the single-frame model behind the Last-seen row) with every seed of `--seeds` (3:
+   seeds 0, 1 and 2);
 4. `pdcast eval` of every model on both validation splits, PDCast first; the Last-seen-frame row
    is the Oracle's prediction of frame t copied to every horizon (the paper's row: a single-frame
    model applied to the last observed frame), beside each model's own t+0 copy; the same at step 0;
-5. the report: tables (the two-seed models as the mean of their seeds, each seed listed), checks,
+5. the report: tables (the seeded models as the mean of their seeds, each seed listed), checks,
    plots (PNG) and timings, written between the markers of the results page (docs/results.md by
    default), figures beside it.
 
@@ -57,7 +58,7 @@ MODELS = [  # (config stem = model name, name in the paper's tables)
 ]
 FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
 SCORED = "[0,1,3,5]"  # the horizons every model is scored at (the paper's Δ)
-SEEDED = ["pdcast", "oracle"]  # trained with seeds 0 and 1: PDCast and the Last-seen model
+SEEDED = ["pdcast", "oracle"]  # trained with every seed of --seeds: PDCast and the Last-seen model
 PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
     ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 1000),
     ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 1000),
@@ -216,7 +217,7 @@ class Bench:
                                            init.parent, "--stop-at-step", 0, "--resume", "auto",
                                            *self.sets("bench"), "--set", f"train.steps={self.steps}"],
                          log=self.work / "runs" / f"{model}-init.log")
-            for seed in (0, 1) if model in SEEDED else (0,):
+            for seed in self.seeds_of(model):
                 final = self.ckpt(model, self.steps, seed=seed)
                 tag = "" if seed == 0 else f" seed{seed}"
                 self.fine_tune(f"train {model}{tag}", model, final, ["--set", f"seed={seed}"],
@@ -232,15 +233,19 @@ class Bench:
                          "auto", *self.sets("bench"), "--set", f"train.steps={self.steps}", *extra], log=log)
         self.expect(final)
 
+    def seeds_of(self, model):
+        """The training seeds of a model: every seed of --seeds for PDCast and the Oracle."""
+        return range(self.a.seeds) if model in SEEDED else range(1)
+
     def eval_plan(self):
-        """(tree, when, checkpoints): PDCast first; the seed-1 pair apart, so that its Oracle
-        makes its Last-seen row."""
-        seed1 = [self.ckpt(m, self.steps, seed=1) for m in SEEDED]
-        return [("bench", "init", [self.ckpt(m, 0, init=True) for m, _ in MODELS]),
-                ("bench", "final", [self.ckpt(m, self.steps) for m, _ in MODELS]),
-                ("bench", "final-seed1", seed1),
-                ("seed2", "final", [self.ckpt(m, self.steps) for m, _ in MODELS]),
-                ("seed2", "final-seed1", seed1)]
+        """(tree, when, checkpoints): PDCast first; each further seed's pair apart, so that its
+        Oracle makes its Last-seen row."""
+        plan = [("bench", "init", [self.ckpt(m, 0, init=True) for m, _ in MODELS])]
+        for tree in ("bench", "seed2"):
+            plan.append((tree, final_name(0), [self.ckpt(m, self.steps) for m, _ in MODELS]))
+            plan += [(tree, final_name(s), [self.ckpt(m, self.steps, seed=s) for m in SEEDED])
+                     for s in range(1, self.a.seeds)]
+        return plan
 
     def evaluate(self):
         for tree, when, ckpts in self.eval_plan():
@@ -277,22 +282,22 @@ class Bench:
         return out, j
 
     def final_rows(self, tree):
-        """The final rows of a tree: the two-seed models (PDCast, Oracle, Last seen frame) as the
-        mean of their seeds, each seed as its own row; and the two evals' metrics.json."""
-        r0, j0 = self.rows(tree, "final")
-        r1, j1 = self.rows(tree, "final-seed1")
-        out = dict(r0)
+        """The final rows of a tree: the seeded models (PDCast, Oracle, Last seen frame) as the
+        mean of their seeds, each seed as its own row; and the evals' metrics.json, by seed."""
+        rs, js = zip(*(self.rows(tree, final_name(s)) for s in range(self.a.seeds)))
+        out = dict(rs[0])
         for name in SEEDED_ROWS:
-            out[f"{name} seed 0"], out[f"{name} seed 1"] = r0[name], r1[name]
-            out[name] = mean_tree([r0[name], r1[name]])
-        return out, (j0, j1)
+            for s, r in enumerate(rs):
+                out[f"{name} seed {s}"] = r[name]
+            out[name] = mean_tree([r[name] for r in rs])
+        return out, js
 
     def report(self):
         res = Path(self.a.results).resolve()
         fig_dir = res.parent / (res.stem)
         fig_dir.mkdir(parents=True, exist_ok=True)
         order = ["Oracle", LAST_SEEN, "CoDEPS(+)", "[Depth + PS](+)", "PDCast"]
-        seeds = [f"{n} seed {s}" for n in ("PDCast", LAST_SEEN, "Oracle") for s in (0, 1)]
+        seeds = [f"{n} seed {s}" for n in ("PDCast", LAST_SEEN, "Oracle") for s in range(self.a.seeds)]
         hs = None
         L = [BEGIN, "", "## The benchmark (`make benchmark`)", ""]
         L += ["Generated by `tools/benchmark.py`; every number below is what this run measured."]
@@ -300,12 +305,12 @@ class Bench:
         checks = []
         for tree, label in [("bench", "held-out sequences of the benchmark tree"),
                             ("seed2", f"held-out sequences of a second tree (seed {self.trees['seed2']['seed']})")]:
-            rows, (j, j1) = self.final_rows(tree)
+            rows, js = self.final_rows(tree)
             hs = sorted(rows["PDCast"].keys(), key=lambda h: int(h[2:]))
-            n = j["horizons"][hs[0]]["frames"]
+            n = js[0]["horizons"][hs[0]]["frames"]
             L += [f"### After {self.steps} fine-tuning steps, {label} ({n} anchors)", ""]
-            L += ["PDCast, the Oracle and the Last seen frame: the mean of two training seeds "
-                  "(0 and 1); the rows after the first five are the two seeds apart.", ""]
+            L += [f"PDCast, the Oracle and the Last seen frame: the mean of {self.seed_words()}; the "
+                  "rows after the first five are the seeds apart.", ""]
             L += self.main_table(rows, order + seeds, hs)
             L += ["", "PDCast's PQ as a share of the Oracle's (the paper, KITTI-360 Tab. I: "
                   + " / ".join(f"{v} %" for v in PAPER_SHARE.values()) + " at t+1 / t+3 / t+5): "
@@ -316,9 +321,10 @@ class Bench:
             L += ["", "PQ of things and stuff:", ""]
             L += self.things_stuff_table(rows, order, hs)
             L += ["", "Each model against its own t+0 copied to the horizon (its own last-seen frame):", ""]
-            L += self.own_copy_lines(j, hs, 0) + self.own_copy_lines(j1, hs, 1)[2:]
+            for s, j in enumerate(js):
+                L += self.own_copy_lines(j, hs, s)[0 if s == 0 else 2:]
             L += [""]
-            checks += self.checks(rows, hs, label, (j, j1))
+            checks += self.checks(rows, hs, label, js)
             self.plot_horizons(rows, order, hs, fig_dir / f"horizons_{tree}.png",
                                f"after {self.steps} steps, {label}")
             L += [f"![PDC-Q and PQ against the horizon]({fig_dir.name}/horizons_{tree}.png)", ""]
@@ -378,7 +384,7 @@ class Bench:
 
     def own_copy_lines(self, j, hs, seed):
         """Each model against its own t+0 copied (the eval's `last_seen_frame` of every row); the
-        two-seed models' rows named with their seed."""
+        seeded models' rows named with their seed."""
         names = {m: n + (f" seed {seed}" if m in SEEDED else "") for m, n in MODELS}
         fut = [h for h in hs if h != "t+0"]
         head = ["Network"] + [f"{k} {h}" for h in fut for k in ("PQ", "PQ own copy", "PDC-Q", "PDC-Q own copy")]
@@ -393,13 +399,13 @@ class Bench:
         fut = [h for h in hs if h != "t+0"]
         out = []
         p = rows["PDCast"]
-        # PDCast is each eval's first row; its own copy, as its rows, the mean of the two seeds
+        # PDCast is each eval's first row; its own copy, as its rows, the mean of the seeds
         own = mean_tree([j["last_seen_frame"]["horizons"] for j in evals])
         for l, against in [(rows[LAST_SEEN], "the last seen frame (the Oracle's frame t)"),
                            (own, "its own t+0 copied")]:
             for k, what in [("pdcq", "PDC-Q"), ("pq", "PQ")]:
                 wins = [h for h in fut if p[h][k] > l[h][k]]
-                out.append(f"{label}: PDCast (mean of 2 seeds) above {against} in {what} at "
+                out.append(f"{label}: PDCast (mean of {len(evals)} seeds) above {against} in {what} at "
                            f"{len(wins)}/{len(fut)} future horizons ({', '.join(wins) or 'none'}): "
                            + ", ".join(f"{h} {p[h][k]:.2f} vs {l[h][k]:.2f}" for h in fut))
         o = rows["Oracle"]
@@ -451,13 +457,22 @@ class Bench:
             + " (docs/results.md, \"The training horizons\"), every model scored at Δ ∈ {0, 1, 3, 5}; CoDEPS "
             "decoders and PoseNet at full width in every model; `temporal.init: copy` and "
             "`forecast.init: copy` for PDCast and [Depth + PS](+). PDCast and the Oracle (whose frame-t prediction is the Last seen frame) "
-            "trained with seeds 0 and 1.",
+            f"trained with {self.seed_words(short=True)}.",
             "- Loss: every model trains on the same loss, " + self.loss_line() + ".",
             "- Last seen frame: the Oracle's prediction of frame t (the last observed frame) copied to every "
             "horizon, the paper's row (a single-frame model on the last seen frame); each model's own t+0 "
             "copy is in the table \"Each model against its own t+0\". RMSE: median-scaled "
             "depth error in metres (self-supervised depth); PDC-Q and PQ in %.",
         ]
+
+    def seed_words(self, short=False):
+        """`three training seeds (0, 1 and 2)`, or with short=True `seeds 0, 1 and 2`."""
+        ids = [str(s) for s in range(self.a.seeds)]
+        listed = ids[0] if len(ids) == 1 else ", ".join(ids[:-1]) + " and " + ids[-1]
+        if short:
+            return ("seed " if len(ids) == 1 else "seeds ") + listed
+        count = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}.get(len(ids), str(len(ids)))
+        return f"{count} training seed{'s' if len(ids) > 1 else ''} ({listed})"
 
     def loss_line(self):
         """The loss section shared by configs/bench/*.yaml, in words (they must agree)."""
@@ -480,9 +495,9 @@ class Bench:
         pre = sum(total(f"pretrain {m}") for m, _, _ in PRETRAIN) + total("pretrained files")
         L.append(f"| **stage 0 (pretraining) in all** | **{pre:.0f}** ({pre / 60:.1f} min) | |")
         for m, name in MODELS:
-            for seed in (0, 1) if m in SEEDED else (0,):
+            for seed in self.seeds_of(m):
                 tt = total(f"train {m}" + ("" if seed == 0 else f" seed{seed}"))
-                L.append(f"| train {name}{'' if seed == 0 else ' seed 1'} | {tt:.0f} | {tt / self.steps:.2f} |")
+                L.append(f"| train {name}{'' if seed == 0 else f' seed {seed}'} | {tt:.0f} | {tt / self.steps:.2f} |")
         for tree, when, ck in self.eval_plan():
             L.append(f"| eval {tree} {when} ({len(ck)} models) | {total(f'eval {tree} {when}'):.0f} | |")
         inits = sum(total(f"init {m}") for m, _ in MODELS)
@@ -513,7 +528,7 @@ class Bench:
         for m, _ in MODELS:
             out.append(f"pdcast train --config {cfg(m)} --run-dir runs/{m}-init --stop-at-step 0 "
                        f"--set {root} --set train.steps={self.steps}")
-            for seed in (0, 1) if m in SEEDED else (0,):
+            for seed in self.seeds_of(m):
                 rd = w(self.ckpt(m, self.steps, seed=seed).parent)
                 out.append(f"pdcast train --config {cfg(m)} --run-dir {rd} --resume auto "
                            f"--set {root} --set train.steps={self.steps} --set seed={seed}")
@@ -581,6 +596,11 @@ class Bench:
 
 
 SEEDED_ROWS = ["PDCast", "Oracle", LAST_SEEN]
+
+
+def final_name(seed):
+    """The eval folder of a seed's fine-tuned models: `final` (seed 0, every model), `final-seedN`."""
+    return "final" if seed == 0 else f"final-seed{seed}"
 
 
 def mean_tree(trees):
@@ -694,6 +714,8 @@ def parser():
                    help="stage-0 model behind the decoder and PoseNet files (default swin, the simpler "
                         "reading; codeps = the paper's, with a new adapter)")
     p.add_argument("--limit", type=int, default=0, help="evaluate at most N anchors per tree (0 = all)")
+    p.add_argument("--seeds", type=int, default=int(os.environ.get("BENCH_SEEDS", "3")),
+                   help="training seeds of PDCast and the Oracle, 0..N-1 (BENCH_SEEDS; default 3)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra config override for every train and eval (e.g. device=cpu)")
     p.add_argument("--tiny", action="store_true",
@@ -705,6 +727,8 @@ def checked(a):
     """The parsed arguments, validated, with --tiny applied."""
     if not (a.scale > 0 and math.isfinite(a.scale)):
         die(f"BENCH_SCALE {a.scale}: must be a positive number")
+    if a.seeds < 1:
+        die(f"BENCH_SEEDS {a.seeds}: must be at least 1")
     if a.tiny:  # 14 frames: frames t−3..t+8 per sample (k = 4, Δ ≤ 5, sources ±3) leave 3 anchors
         a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 14
     return a

@@ -34,9 +34,9 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
 pretraining tree's (never trained on by any stage: the split to choose a recipe on) and the
-held-out sequences of both benchmark trees (the ones the benchmark reports). `--seed 1` runs the
-variants with training seed 1 beside the benchmark's seed-1 PDCast and Oracle, into
-WORK/study-seed1. Resumable:
+held-out sequences of both benchmark trees (the ones the benchmark reports). `--seed N` runs the
+variants with training seed N beside the benchmark's seed-N PDCast and Oracle, into
+WORK/study-seedN. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files are
 trained again, and every variant's keys are checked (`pdcast check-data`) before anything
 trains. Writes WORK/study/table.md and table.json after each variant.
@@ -85,8 +85,9 @@ def main():
     p.add_argument("--work", default="checkpoints/benchmark", help="the benchmark's work folder")
     p.add_argument("--bin", default="target/release/pdcast")
     p.add_argument("--variants", default=",".join(VARIANTS))
-    p.add_argument("--seed", type=int, default=0, choices=[0, 1],
-                   help="training seed (the benchmark trains PDCast and the Oracle with 0 and 1)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="training seed, one of the benchmark's (it trains PDCast and the Oracle with "
+                        "0..BENCH_SEEDS-1)")
     p.add_argument("--limit", type=int, default=0, help="score at most N anchors per tree (0 = all)")
     p.add_argument("--tiny", action="store_true", help="the benchmark's --tiny scale (for tests)")
     a = p.parse_args()
@@ -109,7 +110,7 @@ def main():
               log=study / "check.log")
     table = {tree: {} for tree in TREES}
     for tree in TREES:  # the benchmark's own PDCast of this seed, as the reference row
-        mj = b.work / "eval" / tree / ("final" if a.seed == 0 else f"final-seed{a.seed}") / "metrics.json"
+        mj = b.work / "eval" / tree / benchmark.final_name(a.seed) / "metrics.json"
         if tree == "pretrain" or not mj.is_file():  # the benchmark does not score this split
             j = b.score(tree, "benchmark config", [reference, oracle], study / "eval" / tree / "benchmark_config")
         else:
