@@ -388,6 +388,20 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         t1["pretrain"]["t0_weight2"]["t+1"]["pq"].is_number(),
         "{t1}"
     );
+    // a later call keeps the rows of the variants earlier calls ran, and trains nothing
+    let later = ok(&study_seed("none", "1"));
+    assert!(!later.contains("benchmark: train"), "{later}");
+    let t1b: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(work.join("study-seed1/table.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(t1b["pretrain"]["t0_weight2"], t1["pretrain"]["t0_weight2"]);
+    assert!(row(
+        &std::fs::read_to_string(work.join("study-seed1/table.md")).unwrap(),
+        "pretraining tree",
+        "t0_weight2"
+    )
+    .len() == 10);
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));

@@ -188,12 +188,17 @@ class Bench:
             die(f"{ckpt.parent}: no {ckpt.name} after training (the folder holds a run of another "
                 "length, from another BENCH_SCALE?): remove the folder or use another --work")
 
+    def files_stamp(self):
+        """The current pretrained files' sizes and times, as the stamp a run folder keeps."""
+        files = [self.pretrained / f for f in pretrained_files.FILES]
+        return json.dumps({f.name: [f.stat().st_size, f.stat().st_mtime] for f in files}, sort_keys=True)
+
     def fresh(self, run_dir):
         """Keeps a run folder only if it started from the current pretrained files: its stamp
         (their sizes and times, written when it started) must match; a folder without a stamp
         must hold a file newer than them. Otherwise it is removed and trained again."""
         files = [self.pretrained / f for f in pretrained_files.FILES]
-        now = json.dumps({f.name: [f.stat().st_size, f.stat().st_mtime] for f in files}, sort_keys=True)
+        now = self.files_stamp()
         stamp = run_dir / "pretrained.json"
         if run_dir.is_dir():
             if stamp.is_file():

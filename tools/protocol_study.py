@@ -39,7 +39,9 @@ variants with training seed N beside the benchmark's seed-N PDCast and Oracle, i
 WORK/study-seedN. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files are
 trained again, and every variant's keys are checked (`pdcast check-data`) before anything
-trains. Writes WORK/study/table.md and table.json after each variant.
+trains. Writes WORK/study/table.md and table.json after each variant; the rows of variants run
+by earlier calls stay in them while they hold (trained from the current stage-0 files, scored
+after their checkpoint).
 
 Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--seed N] [--limit N] [--tiny]
 """
@@ -117,8 +119,8 @@ def main():
             j = json.loads(mj.read_text())
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
-    done = []
-    save(study, table, done, b.steps, a.seed)  # the reference rows alone
+    done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table)
+    save(study, table, done, b.steps, a.seed)  # the reference rows and the earlier variants
     for v in names:
         final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
         b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
@@ -130,6 +132,25 @@ def main():
         done.append(v)  # the tables after every variant, so a stopped study still shows its runs
         save(study, table, done, b.steps, a.seed)
     print(f"protocol-study: wrote {study / 'table.md'}")
+
+
+def earlier(b, study, oracle, candidates, table):
+    """The variants of earlier calls whose rows still hold: trained from the current pretrained
+    files (the run's stamp), and scored on every split after their checkpoint and the Oracle's.
+    Their rows join `table`; returns their names."""
+    kept = []
+    for v in candidates:
+        final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
+        stamp = final.parent / "pretrained.json"
+        if not (final.is_file() and stamp.is_file() and stamp.read_text() == b.files_stamp()):
+            continue
+        evals = [study / "eval" / tree / v / "metrics.json" for tree in TREES]
+        newest = max(final.stat().st_mtime, oracle.stat().st_mtime)
+        if all(e.is_file() and e.stat().st_mtime > newest for e in evals):
+            for tree, e in zip(TREES, evals):
+                table[tree][v] = json.loads(e.read_text())["horizons"]
+            kept.append(v)
+    return kept
 
 
 def save(study, table, done, steps, seed):
