@@ -60,8 +60,8 @@ FORECASTERS = ["pdcast", "codeps_plus", "depth_ps_plus"]
 SCORED = "[0,1,3,5]"  # the horizons every model is scored at (the paper's Δ)
 SEEDED = ["pdcast", "oracle"]  # trained with every seed of --seeds: PDCast and the Last-seen model
 PRETRAIN = [  # (config stem, what its files stand in for, base steps at scale 1)
-    ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 1000),
-    ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 1000),
+    ("pretrain_swin", "Swin-T's ImageNet weights: the encoder", 500),
+    ("pretrain_codeps", "the CoDEPS checkpoint: ResNet-101, decoders, PoseNet", 500),
 ]
 READING = {  # --decoders-from: where the Swin models' adapters, decoders and PoseNet come from
     "swin": "the Swin models' adapters, decoders and PoseNet from the Swin model too (the simpler reading)",

@@ -35,9 +35,7 @@ optim:
 schedule:
   kind: constant
 train:
-  # 1000 since the eighth run (500 before): stage 0 stands in for converged weights
-  # (docs/results.md, "Stage 0"); tools/benchmark.py sets it × BENCH_SCALE
-  steps: 1000
+  steps: 500
   checkpoint_every: 50
   keep_last: 1
   keep_best: false
