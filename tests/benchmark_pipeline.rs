@@ -396,12 +396,15 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     )
     .unwrap();
     assert_eq!(t1b["pretrain"]["t0_weight2"], t1["pretrain"]["t0_weight2"]);
-    assert!(row(
-        &std::fs::read_to_string(work.join("study-seed1/table.md")).unwrap(),
-        "pretraining tree",
-        "t0_weight2"
-    )
-    .len() == 10);
+    assert!(
+        row(
+            &std::fs::read_to_string(work.join("study-seed1/table.md")).unwrap(),
+            "pretraining tree",
+            "t0_weight2"
+        )
+        .len()
+            == 10
+    );
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));

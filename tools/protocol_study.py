@@ -29,7 +29,9 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
 - t0_weight2_01     horizon weights 2, 1 (every term of Δ = 0 counts twice);
 - panoptic_t0w2     the panoptic terms of Δ = 0 at weight 2, the depth terms at 1, 1;
 - forecast_lr3      the forecaster's learning rate × 3 (a new module, started as a copy of F_t);
-- new_lr3           the forecaster's and the temporal module's rates × 3 (the two new modules).
+- new_lr3           the forecaster's and the temporal module's rates × 3 (the two new modules);
+- temporal_open     `temporal.init: copy_open`: the same exact start, the merge reduction's
+                    context half random, so that the past frames reach F_t at first order.
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
@@ -76,6 +78,7 @@ VARIANTS = {
     "forecast_lr3": ["optim.groups=[{prefix: forecast., lr_mult: 3}]"],
     "new_lr3": ["optim.groups=[{prefix: forecast., lr_mult: 3}, {prefix: temporal., lr_mult: 3}]"],
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
+    "temporal_open": ["model.temporal.init=copy_open"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

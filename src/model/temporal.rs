@@ -32,7 +32,13 @@ pub struct TemporalConfig {
     /// branches, and a merge reduction that selects the F_t half scaled by 1/√2, which undoes
     /// the merge LayerNorm exactly when F_t is normalised per position (the encoder's output
     /// norms at weight 1, bias 0, as after loading a Swin-T file, which has none): an untrained
-    /// module then passes on F_t as the Oracle's encoder output reaches its decoders
+    /// module then passes on F_t as the Oracle's encoder output reaches its decoders. Under
+    /// `copy` the context reaches the output only through the merge LayerNorm's per-position
+    /// mean and variance (the reduction's context half is zero, and so is the context), a
+    /// saddle that 250 fine-tuning steps do not leave (docs/results.md). `copy_open` is `copy`
+    /// with the reduction's context half at its random init: still F_t exactly at the start (the
+    /// context half of the LayerNorm's output is zero while the context is), and the context's
+    /// content reaches the output at first order from the first step
     pub init: TemporalInit,
 }
 
@@ -43,6 +49,7 @@ pub enum TemporalInit {
     #[default]
     Default,
     Copy,
+    CopyOpen,
 }
 
 impl Default for TemporalConfig {
@@ -88,7 +95,7 @@ impl TemporalScale {
                 ..Default::default()
             },
         );
-        if cfg.init == TemporalInit::Copy {
+        if matches!(cfg.init, TemporalInit::Copy | TemporalInit::CopyOpen) {
             // context = 0 exactly; the Swin blocks are identities
             dpc.zero_output();
             for b in &blocks {
@@ -97,11 +104,17 @@ impl TemporalScale {
             // For z = cat[0, F_t] with F_t normalised per position (mean 0, variance 1, as the
             // encoder's output norms leave it at their initial weight 1, bias 0), LN_2C(z) is
             // cat[0, √2·F_t]: the reduction takes that half times 1/√2 and returns F_t itself
+            let context_half = merge_reduction.ws.narrow(1, 0, c).copy();
             crate::model::layers::select_input_init(
                 &merge_reduction,
                 c,
                 std::f64::consts::FRAC_1_SQRT_2,
             );
+            if cfg.init == TemporalInit::CopyOpen {
+                // the context half back at its random init: it multiplies LN's context half,
+                // which is zero while the context is
+                tch::no_grad(|| merge_reduction.ws.narrow(1, 0, c).copy_(&context_half));
+            }
         }
         Self {
             dpc,
@@ -196,6 +209,47 @@ mod tests {
         assert!(vs.variables().contains_key("blocks.1.attn.qkv.weight"));
     }
 
+    /// Past frames as the encoder's output norms leave them (weight 1, bias 0): per position,
+    /// normalised over C = 8.
+    fn normalised_frames() -> Tensor {
+        let raw = Tensor::randn([2, 4, 8, 5, 9], (Kind::Float, Device::Cpu)) * 3.0 + 1.0;
+        raw.permute([0, 1, 3, 4, 2])
+            .layer_norm([8], None::<Tensor>, None::<Tensor>, 1e-5, false)
+            .permute([0, 1, 4, 2, 3])
+    }
+
+    /// The gradient's L1 norm at the context's last BN weight (the DPC's output scale, zero
+    /// under both copy inits), for a squared error against a fixed target.
+    fn context_scale_gradient(init: TemporalInit) -> f64 {
+        tch::manual_seed(5);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = TemporalConfig {
+            init,
+            ..Default::default()
+        };
+        let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
+        let f = normalised_frames();
+        let target = Tensor::randn([2, 8, 5, 9], (Kind::Float, Device::Cpu));
+        let y = m.forward_t(&f, true);
+        assert!((&y - f.select(1, 3)).abs().max().double_value(&[]) < 1e-4);
+        (y - &target)
+            .pow_tensor_scalar(2)
+            .sum(Kind::Float)
+            .backward();
+        let g = vs.variables()["dpc.conv.bn.weight"].grad();
+        g.abs().sum(Kind::Float).double_value(&[])
+    }
+
+    #[test]
+    fn copy_open_starts_as_the_copy_and_lets_the_context_in_at_first_order() {
+        // under `copy` the context reaches the output only through the LayerNorm's statistics;
+        // under `copy_open` through the reduction's context half too
+        let closed = context_scale_gradient(TemporalInit::Copy);
+        let open = context_scale_gradient(TemporalInit::CopyOpen);
+        assert!(closed > 0.0);
+        assert!(open > 5.0 * closed, "open {open}, closed {closed}");
+    }
+
     #[test]
     fn copy_init_passes_the_current_frame_on_exactly() {
         tch::manual_seed(3);
@@ -205,12 +259,7 @@ mod tests {
             ..Default::default()
         };
         let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
-        // as the encoder's output norms leave them (weight 1, bias 0): per position, over C
-        let raw = Tensor::randn([2, 4, 8, 5, 9], (Kind::Float, Device::Cpu)) * 3.0 + 1.0;
-        let f = raw
-            .permute([0, 1, 3, 4, 2])
-            .layer_norm([8], None::<Tensor>, None::<Tensor>, 1e-5, false)
-            .permute([0, 1, 4, 2, 3]);
+        let f = normalised_frames();
         for train in [false, true] {
             let y = m.forward_t(&f, train);
             let d = (&y - f.select(1, 3)).abs().max().double_value(&[]);
