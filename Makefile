@@ -92,10 +92,11 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # pretrained weights stood in for by single-frame models trained on their own tree and written
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
 # configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with
-# BENCH_SEEDS training seeds, 3 by default); eval, tables and plots; resumable (run it again after an interruption). At 250
-# fine-tuning steps 38.5 minutes measured on a fast 2-core machine (2026-12-24), an estimated 95-100 on one
-# 2.2-3.3x slower per step (docs/results.md), run alone after the build; BENCH_SCALE=N trains N
-# times longer.
+# BENCH_SEEDS training seeds, 3 by default); eval, tables and plots; resumable (run it again
+# after an interruption). At 250 fine-tuning steps and three seeds: 49.7 minutes as the report's
+# table adds up (docs/results.md; its stages measured on two days), 45-46 at the fast 2-core
+# speed of 2026-12-24's first session, an estimated 75 on the same machine's slower second day;
+# run alone after the build; BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 BENCH_SEEDS ?= 3
 benchmark: build
