@@ -95,7 +95,7 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # BENCH_SEEDS training seeds, 3 by default); eval, tables and plots; resumable (run it again
 # after an interruption). At 250 fine-tuning steps and three seeds: 49.7 minutes as the report's
 # table adds up (docs/results.md; its stages measured on two days), 45-46 at the fast 2-core
-# speed of 2026-12-24's first session, an estimated 75 on the same machine's slower second day;
+# speed of the seventh session, an estimated 75 at the eighth session's slower training speed;
 # run alone after the build; BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 BENCH_SEEDS ?= 3
