@@ -705,7 +705,7 @@ def git(root, *args):
 
 def parser():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scale", type=float, default=float(os.environ.get("BENCH_SCALE", "1")),
+    p.add_argument("--scale", default=os.environ.get("BENCH_SCALE", "1"),
                    help="multiplies the training steps, pretraining included (BENCH_SCALE; default 1 = the "
                         "100-minute CPU run)")
     p.add_argument("--steps-base", type=int, default=250, help="fine-tuning steps at scale 1")
@@ -719,7 +719,7 @@ def parser():
                    help="stage-0 model behind the decoder and PoseNet files (default swin, the simpler "
                         "reading; codeps = the paper's, with a new adapter)")
     p.add_argument("--limit", type=int, default=0, help="evaluate at most N anchors per tree (0 = all)")
-    p.add_argument("--seeds", type=int, default=int(os.environ.get("BENCH_SEEDS", "3")),
+    p.add_argument("--seeds", default=os.environ.get("BENCH_SEEDS", "3"),
                    help="training seeds of PDCast and the Oracle, 0..N-1 (BENCH_SEEDS; default 3)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra config override for every train and eval (e.g. device=cpu)")
@@ -730,10 +730,20 @@ def parser():
 
 def checked(a):
     """The parsed arguments, validated, with --tiny applied."""
+    scale = a.scale
+    try:
+        a.scale = float(a.scale)
+    except ValueError:
+        a.scale = math.nan
     if not (a.scale > 0 and math.isfinite(a.scale)):
-        die(f"BENCH_SCALE {a.scale}: must be a positive number")
+        die(f"BENCH_SCALE {scale}: must be a positive number")
+    seeds = a.seeds
+    try:
+        a.seeds = int(a.seeds)
+    except ValueError:
+        a.seeds = 0
     if a.seeds < 1:
-        die(f"BENCH_SEEDS {a.seeds}: must be at least 1")
+        die(f"BENCH_SEEDS {seeds}: must be a whole number, at least 1")
     if a.tiny:  # 14 frames: frames t−3..t+8 per sample (k = 4, Δ ≤ 5, sources ±3) leave 3 anchors
         a.steps_base, a.scale, a.sequences, a.frames = 2, 1.0, 2, 14
     return a
