@@ -198,11 +198,10 @@ class Bench:
         (their sizes and times, written when it started) must match; a folder without a stamp
         must hold a file newer than them. Otherwise it is removed and trained again."""
         files = [self.pretrained / f for f in pretrained_files.FILES]
-        now = self.files_stamp()
         stamp = run_dir / "pretrained.json"
         if run_dir.is_dir():
             if stamp.is_file():
-                stale = stamp.read_text() != now
+                stale = not self.stamped_current(run_dir)
             else:
                 newest = max((f.stat().st_mtime for f in run_dir.rglob("*") if f.is_file()), default=0)
                 stale = newest < max(f.stat().st_mtime for f in files)
@@ -211,7 +210,12 @@ class Bench:
                       "trained again", flush=True)
                 shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(now)
+        stamp.write_text(self.files_stamp())
+
+    def stamped_current(self, run_dir):
+        """Whether a run folder's stamp names the current pretrained files (False without one)."""
+        stamp = run_dir / "pretrained.json"
+        return stamp.is_file() and stamp.read_text() == self.files_stamp()
 
     def train(self):
         for model, _ in MODELS:
@@ -260,7 +264,7 @@ class Bench:
         """`pdcast eval` of ckpts (PDCast's first) on a tree's validation split into out, unless
         its metrics.json is newer than every checkpoint; returns that metrics.json, parsed."""
         mj = out / "metrics.json"
-        if not (mj.is_file() and all(mj.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
+        if not scored(mj, ckpts):
             args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree),
                     "--set", f"data.horizons={SCORED}"]  # the paper's horizons, whatever trained
             for c in ckpts:
@@ -601,6 +605,11 @@ class Bench:
 
 
 SEEDED_ROWS = ["PDCast", "Oracle", LAST_SEEN]
+
+
+def scored(metrics_json, ckpts):
+    """Whether an eval's metrics.json exists and is newer than every checkpoint it scored."""
+    return metrics_json.is_file() and all(metrics_json.stat().st_mtime > c.stat().st_mtime for c in ckpts)
 
 
 def final_name(seed):

@@ -125,7 +125,7 @@ def main():
     done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table)
     save(study, table, done, b.steps, a.seed)  # the reference rows and the earlier variants
     for v in names:
-        final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
+        final = variant_ckpt(b, study, v)
         b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
                     study / "runs" / f"{v}.log")
         for tree in TREES:
@@ -143,17 +143,20 @@ def earlier(b, study, oracle, candidates, table):
     Their rows join `table`; returns their names."""
     kept = []
     for v in candidates:
-        final = study / "runs" / v / f"step-{b.steps:08d}.safetensors"
-        stamp = final.parent / "pretrained.json"
-        if not (final.is_file() and stamp.is_file() and stamp.read_text() == b.files_stamp()):
+        final = variant_ckpt(b, study, v)
+        if not (final.is_file() and b.stamped_current(final.parent)):
             continue
         evals = [study / "eval" / tree / v / "metrics.json" for tree in TREES]
-        newest = max(final.stat().st_mtime, oracle.stat().st_mtime)
-        if all(e.is_file() and e.stat().st_mtime > newest for e in evals):
+        if all(benchmark.scored(e, [final, oracle]) for e in evals):
             for tree, e in zip(TREES, evals):
                 table[tree][v] = json.loads(e.read_text())["horizons"]
             kept.append(v)
     return kept
+
+
+def variant_ckpt(b, study, v):
+    """A variant's fine-tuned checkpoint (the benchmark's step count)."""
+    return study / "runs" / v / f"step-{b.steps:08d}.safetensors"
 
 
 def save(study, table, done, steps, seed):

@@ -104,16 +104,17 @@ impl TemporalScale {
             // For z = cat[0, F_t] with F_t normalised per position (mean 0, variance 1, as the
             // encoder's output norms leave it at their initial weight 1, bias 0), LN_2C(z) is
             // cat[0, √2·F_t]: the reduction takes that half times 1/√2 and returns F_t itself
-            let context_half = merge_reduction.ws.narrow(1, 0, c).copy();
+            // copy_open keeps the context half at its random init: it multiplies LN's context
+            // half, which is zero while the context is
+            let context_half = (cfg.init == TemporalInit::CopyOpen)
+                .then(|| merge_reduction.ws.narrow(1, 0, c).copy());
             crate::model::layers::select_input_init(
                 &merge_reduction,
                 c,
                 std::f64::consts::FRAC_1_SQRT_2,
             );
-            if cfg.init == TemporalInit::CopyOpen {
-                // the context half back at its random init: it multiplies LN's context half,
-                // which is zero while the context is
-                tch::no_grad(|| merge_reduction.ws.narrow(1, 0, c).copy_(&context_half));
+            if let Some(h) = context_half {
+                tch::no_grad(|| merge_reduction.ws.narrow(1, 0, c).copy_(&h));
             }
         }
         Self {
