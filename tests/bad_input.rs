@@ -352,6 +352,19 @@ fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
 }
 
 #[test]
+fn eval_refuses_a_reading_term() {
+    let out = tmpdir("reading-term-eval");
+    let cfg = PathBuf::from(smoke_cfg());
+    let o = eval_smoke(&cfg, &out, &["--set", "data.horizons=[-1,0,1]"]);
+    fails(&o, 2, &["data.horizons", "Δ = -1 is a reading term"]);
+    assert!(
+        std::fs::read_dir(&out).map_or(true, |mut d| d.next().is_none()),
+        "a refused eval wrote into --out"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
 fn eval_names_a_missing_input_frame() {
     let (root, cfg) = fixture_tree("missing-frame");
     std::fs::remove_file(data_fixtures::kitti360_image_path(&root, 7)).unwrap();
@@ -394,6 +407,17 @@ fn config_values_and_keys_are_checked() {
             &["data.horizons", "horizon 1 is listed twice"][..],
         ),
         (
+            "data.horizons=[-4,0,1]",
+            &[
+                "data.horizons",
+                "horizon -4 is before the oldest past frame t-3",
+            ][..],
+        ),
+        (
+            "data.horizons=[-2,-1]",
+            &["data.horizons", "at least one forecast horizon"][..],
+        ),
+        (
             "data.photometric_offsets=[-1,1,-1]",
             &["offset -1 is listed twice"],
         ),
@@ -422,9 +446,12 @@ fn config_values_and_keys_are_checked() {
         &["index 0 is out of range: `model.init` has 0 entries"],
     );
     assert!(!run.exists(), "a refused config created the run directory");
-    // unsorted horizons stay allowed
+    // unsorted horizons stay allowed, and so do reading terms down to −(k−1)
     let c = pdcast::config::Config::from_yaml("data:\n  horizons: [5, 0, 3]\n", &[]).unwrap();
     assert_eq!(c.data.horizons, vec![5, 0, 3]);
+    let c = pdcast::config::Config::from_yaml("data:\n  horizons: [-3, 0, 1]\n", &[]).unwrap();
+    assert_eq!(c.data.forecast_horizons(), vec![0, 1]);
+    assert!(c.data.check_forecast_horizons().is_err());
     // an empty file (or one of comments only) is named as such
     for (name, text) in [
         ("empty.yaml", ""),

@@ -31,7 +31,10 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
 - forecast_lr3      the forecaster's learning rate × 3 (a new module, started as a copy of F_t);
 - new_lr3           the forecaster's and the temporal module's rates × 3 (the two new modules);
 - temporal_open     `temporal.init: copy_open`: the same exact start, the merge reduction's
-                    context half random, so that the past frames reach F_t at first order.
+                    context half random, so that the past frames reach F_t at first order;
+- read_past         reading terms Δ = −2, −1 besides Δ ∈ {0, 1} (`data.horizons` [-2, -1, 0, 1]):
+                    the past frames t−2, t−1 decoded from their own features, so that PDCast is
+                    supervised on four frames of each sample, as the Oracle is.
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
@@ -79,6 +82,7 @@ VARIANTS = {
     "new_lr3": ["optim.groups=[{prefix: forecast., lr_mult: 3}, {prefix: temporal., lr_mult: 3}]"],
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
     "temporal_open": ["model.temporal.init=copy_open"],
+    "read_past": ["data.horizons=[-2,-1,0,1]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

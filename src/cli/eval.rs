@@ -120,6 +120,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         );
     }
     let data_cfg = Config::load(&args.config, &args.set)?;
+    data_cfg.data.check_forecast_horizons()?;
     let resolution = match args.score_resolution.as_str() {
         "auto" => match data_cfg.data.kind {
             DatasetKind::Cityscapes | DatasetKind::KittiRaw => ScoreResolution::Native,

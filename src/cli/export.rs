@@ -82,7 +82,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 ),
                 (
                     "horizons".to_string(),
-                    serde_json::to_string(&cfg.data.horizons)?,
+                    serde_json::to_string(&cfg.data.forecast_horizons())?,
                 ),
                 ("config".to_string(), cfg.to_yaml()),
             ]);
@@ -99,11 +99,12 @@ pub fn run(args: &ExportArgs) -> Result<()> {
             // the Oracle reads the frames of the targets (one per horizon), the others the past
             let t = match task.model.input() {
                 FrameInput::Past => task.model.past_frames(),
-                FrameInput::Targets => cfg.data.horizons.len() as i64,
+                FrameInput::Targets => cfg.data.forecast_horizons().len() as i64,
             };
             let opts = (Kind::Float, task.vs.device());
             let example = Tensor::rand([args.batch, t, 3, h as i64, w as i64], opts);
-            let horizons = cfg.data.horizons.clone();
+            // a reading term of training (Δ < 0) is no forecast: the export serves Δ >= 0
+            let horizons = cfg.data.forecast_horizons();
             let (min_d, max_d) = task.model.depth_range();
             let model = task.model.as_ref();
             // the example's per-frame features: the forecaster's trace input, and their shapes

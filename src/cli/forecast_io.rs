@@ -50,6 +50,7 @@ pub(crate) fn load_forecaster(
 )> {
     let (config, checkpoint) = (&a.config, &a.checkpoint);
     let feed = Config::load(config, &a.set)?;
+    feed.data.check_forecast_horizons()?;
     if !checkpoint.is_file() {
         bail!("{}: no such checkpoint file", checkpoint.display());
     }

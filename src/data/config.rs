@@ -186,7 +186,9 @@ pub struct DataConfig {
     pub label_set: LabelSet,
     /// past frames k fed to the network, t-k+1..t; paper §III: k = 4
     pub past_frames: usize,
-    /// forecast horizons Δ (frames after t) with targets; paper: [0, 1, 3, 5]
+    /// forecast horizons Δ (frames after t) with targets; paper: [0, 1, 3, 5]. A Δ < 0 (down to
+    /// −(k−1)) is a training-only *reading* term: the past frame t+Δ decoded from its own
+    /// encoder features (docs/config.md, "Reading terms"; not in the paper)
     pub horizons: Vec<i64>,
     /// photometric source frames relative to each target frame; Monodepth2 frame_ids [0, -1, 1]
     pub photometric_offsets: Vec<i64>,
@@ -261,6 +263,25 @@ impl Default for DataConfig {
 }
 
 impl DataConfig {
+    /// The horizons a trained model forecasts: `horizons` without the reading terms (Δ < 0).
+    pub fn forecast_horizons(&self) -> Vec<i64> {
+        self.horizons.iter().copied().filter(|&h| h >= 0).collect()
+    }
+
+    /// For the commands that forecast or score (`eval`, `predict`, `stream`): every horizon
+    /// Δ ≥ 0. A reading term (Δ < 0) is a training loss, not a forecast.
+    pub fn check_forecast_horizons(&self) -> Result<()> {
+        if let Some(h) = self.horizons.iter().find(|&&h| h < 0) {
+            bail!(
+                "data.horizons: Δ = {h} is a reading term of training (the past frame t{h} \
+                 decoded on its own), not a forecast; this command needs every Δ >= 0 \
+                 (e.g. --set data.horizons=[0,1,3,5]; got {:?})",
+                self.horizons
+            );
+        }
+        Ok(())
+    }
+
     /// The primary dataset followed by `mixed`, with horizons/offsets resolved.
     pub fn datasets(&self) -> Vec<DatasetConfig> {
         let primary = DatasetConfig {
@@ -307,9 +328,14 @@ impl DataConfig {
         if self.past_frames == 0 {
             bail!("data.past_frames: must be at least 1");
         }
-        if self.horizons.is_empty() || self.horizons.iter().any(|&h| h < 0) {
+        if self.horizons.is_empty() {
+            bail!("data.horizons: need at least one horizon (got [])");
+        }
+        check_horizons("data.horizons", &self.horizons, self.past_frames)?;
+        if self.horizons.iter().all(|&h| h < 0) {
             bail!(
-                "data.horizons: need at least one horizon, all >= 0 (got {:?})",
+                "data.horizons: need at least one forecast horizon Δ >= 0 besides the reading \
+                 terms (got {:?})",
                 self.horizons
             );
         }
@@ -378,12 +404,7 @@ impl DataConfig {
             if h == 0 || w == 0 || h % m != 0 || w % m != 0 {
                 bail!("{key}.resize: [{h}, {w}] must be positive multiples of data.size_multiple = {m}");
             }
-            if d.horizons.iter().any(|&x| x < 0) {
-                bail!(
-                    "{key}.horizons: horizons must be >= 0 (got {:?})",
-                    d.horizons
-                );
-            }
+            check_horizons(&format!("{key}.horizons"), &d.horizons, self.past_frames)?;
             if let Some(h) = repeated(&d.horizons) {
                 bail!(
                     "{key}.horizons: horizon {h} is listed twice (got {:?}); each horizon once",
@@ -421,6 +442,19 @@ impl DataConfig {
         }
         Ok(())
     }
+}
+
+/// Every horizon of `key` is a forecast (Δ >= 0) or the reading of one of the k = `past` past
+/// frames other than t (−(k−1) <= Δ < 0).
+fn check_horizons(key: &str, horizons: &[i64], past: usize) -> Result<()> {
+    let lo = 1 - past as i64;
+    if let Some(h) = horizons.iter().find(|&&h| h < lo) {
+        bail!(
+            "{key}: horizon {h} is before the oldest past frame t{lo:+} (data.past_frames = \
+             {past}); a Δ < 0 reads one of the past frames, so −(k−1) <= Δ (got {horizons:?})"
+        );
+    }
+    Ok(())
 }
 
 /// The first value that occurs twice in `v` (any order).

@@ -109,7 +109,8 @@ impl ForecastModule {
         Self { scales }
     }
 
-    /// Features of every horizon in `horizons` (Δ ≥ 0, any order; Δ = 0 is `f_t`).
+    /// Features of every horizon Δ ≥ 0 in `horizons` (any order; Δ = 0 is `f_t`; a Δ < 0 is left
+    /// to the caller, `task_decoders::past_readings`).
     ///
     /// # Shapes
     /// `f_t`: per scale `[B, C_s, H_s, W_s]` -> Δ -> per scale `[B, C_s, H_s, W_s]`

@@ -179,7 +179,8 @@ impl StConvForecast {
         Self { scales }
     }
 
-    /// Features of every Δ in `horizons` (Δ ≥ 0; Δ = 0 is the last frame's features).
+    /// Features of every Δ ≥ 0 in `horizons` (Δ = 0 is the last frame's features; a Δ < 0 is
+    /// left to the caller, `task_decoders::past_readings`).
     ///
     /// # Shapes
     /// per scale `[B, T, C_s, H_s, W_s]` (T = k) -> Δ -> per scale `[B, C_s, H_s, W_s]`
@@ -198,7 +199,7 @@ impl StConvForecast {
         if horizons.contains(&0) {
             out.insert(0, prev.iter().map(|t| t.shallow_clone()).collect());
         }
-        if max == 0 {
+        if max <= 0 {
             return out;
         }
         let states: Vec<Tensor> = self

@@ -14,7 +14,7 @@ use crate::model::config::ModelConfig;
 use crate::model::forecast::ForecastModule;
 use crate::model::swin::SwinTransformer;
 use crate::model::task::normalize_imagenet;
-use crate::model::task_decoders::Stacked;
+use crate::model::task_decoders::{past_readings, Stacked};
 use crate::model::temporal::TemporalModule;
 use tch::nn;
 use tch::Tensor;
@@ -91,7 +91,7 @@ impl SwinForecaster {
     }
 
     /// Forecast from per-frame features: the five adapted maps of every Δ in `horizons` (Δ = 0
-    /// is F_t), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
+    /// is F_t; a reading term Δ < 0 is frame t+Δ's own features, [`past_readings`]), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
     /// all horizons.
     ///
     /// # Shapes
@@ -113,7 +113,9 @@ impl SwinForecaster {
             return Stacked { horizons: hs, maps };
         };
         let f_t = fc.temporal.forward_t(per_scale, train);
-        let future = Stacked::from_map(fc.forecast.forward_t(&f_t, horizons, train));
+        let mut maps = fc.forecast.forward_t(&f_t, horizons, train);
+        maps.extend(past_readings(per_scale, horizons));
+        let future = Stacked::from_map(maps);
         Stacked {
             maps: self.adapter.forward(&future.maps),
             horizons: future.horizons,

@@ -241,6 +241,16 @@ impl ForecastTask {
                 );
             }
         }
+        let k = model.past_frames();
+        if let Some(h) = objective.horizons.iter().find(|&&h| h <= -k) {
+            if model.input() == FrameInput::Past {
+                bail!(
+                    "key `data.horizons`: the reading term Δ = {h} needs frame t{h}, and the \
+                     model reads k = {k} past frames (t{:+}..t)",
+                    1 - k
+                );
+            }
+        }
         Ok(Self {
             vs,
             model,

@@ -43,6 +43,27 @@ impl Stacked {
     }
 }
 
+/// The reading terms among `horizons` (docs/config.md, "Reading terms"): for every Δ < 0 the
+/// features of the past frame t+Δ itself, to be decoded like a forecast. Δ >= 0 are left to the
+/// forecaster.
+///
+/// # Shapes
+/// `per_frame`: per map `[B, T, C, H, W]`, frame T−1 = t -> Δ -> per map `[B, C, H, W]`
+/// (−Δ < T; `ForecastTask::new` checks it against the model's k)
+pub fn past_readings(per_frame: &[Tensor], horizons: &[i64]) -> BTreeMap<i64, Vec<Tensor>> {
+    horizons
+        .iter()
+        .filter(|&&h| h < 0)
+        .map(|&h| {
+            let maps = per_frame
+                .iter()
+                .map(|f| f.select(1, f.size()[1] - 1 + h))
+                .collect();
+            (h, maps)
+        })
+        .collect()
+}
+
 /// Splits stacked outputs back into one entry per horizon (views, no copies).
 pub fn split_outputs(o: HorizonOutputs, horizons: &[i64]) -> BTreeMap<i64, HorizonOutputs> {
     let k = horizons.len() as i64;
