@@ -271,7 +271,8 @@ impl DataConfig {
     /// For the commands that forecast or score (`eval`, `predict`, `stream`): every horizon
     /// Δ ≥ 0. A reading term (Δ < 0) is a training loss, not a forecast.
     pub fn check_forecast_horizons(&self) -> Result<()> {
-        if let Some(h) = self.horizons.iter().find(|&&h| h < 0) {
+        let all = self.datasets().into_iter().flat_map(|d| d.horizons);
+        if let Some(h) = all.into_iter().find(|&h| h < 0) {
             bail!(
                 "data.horizons: Δ = {h} is a reading term of training (the past frame t{h} \
                  decoded on its own), not a forecast; this command needs every Δ >= 0 \

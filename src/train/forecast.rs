@@ -28,7 +28,13 @@ impl Task for ForecastTask {
             // validation watches training at the feed size; `eval` scores the tables
             resolution: crate::metrics::native::ScoreResolution::Feed,
         };
-        let out = evaluate(cfg, self, &opts)?;
+        // the forecasts are watched; a reading term (Δ < 0) is a training loss, not scored
+        let mut scored = cfg.clone();
+        scored.data.horizons = cfg.data.forecast_horizons();
+        for m in &mut scored.data.mixed {
+            m.horizons.retain(|&h| h >= 0);
+        }
+        let out = evaluate(&scored, self, &opts)?;
         let mut v: Vec<(String, f64)> = out.model.scalars().into_iter().collect();
         if let Some(m) = out.model.pdcq_mean() {
             v.insert(0, ("pdcq".to_string(), 100.0 * m)); // percent, like the per-horizon scalars
