@@ -34,7 +34,10 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
                     context half random, so that the past frames reach F_t at first order;
 - read_past         reading terms Δ = −2, −1 besides Δ ∈ {0, 1} (`data.horizons` [-2, -1, 0, 1]):
                     the past frames t−2, t−1 decoded from their own features, so that PDCast is
-                    supervised on four frames of each sample, as the Oracle is.
+                    supervised on four frames of each sample, as the Oracle is;
+- temporal_gate     `temporal.init: copy_gate`: the context on at scale 0.1, gated by the merge
+                    reduction's zero context half (CoDEPS(+)'s zero last convolution, which does
+                    learn motion in this budget), F_t within about 2 % at the start.
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
@@ -83,6 +86,7 @@ VARIANTS = {
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
     "temporal_open": ["model.temporal.init=copy_open"],
     "read_past": ["data.horizons=[-2,-1,0,1]"],
+    "temporal_gate": ["model.temporal.init=copy_gate"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

@@ -131,6 +131,12 @@ impl Dpc {
         self.conv.bn.zero_affine();
     }
 
+    /// Scale the cell output down: the projection's BN weight `scale`, its bias 0, so that the
+    /// output is leaky ReLU(scale · x̂) (`temporal.init: copy_gate`).
+    pub fn scale_output(&self, scale: f64) {
+        self.conv.bn.scale_affine(scale);
+    }
+
     /// The five unit outputs `[B, branch, H, W]`, in module order (before the projection).
     fn unit_outputs(&self, x: &Tensor, train: bool) -> Vec<Tensor> {
         let mut outs: Vec<Tensor> = Vec::with_capacity(5);

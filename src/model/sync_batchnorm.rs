@@ -87,6 +87,16 @@ impl BatchNorm {
         });
     }
 
+    /// Weight `scale` in every channel, bias 0 (`scale` 0 is [`Self::zero_affine`]).
+    pub fn scale_affine(&self, scale: f64) {
+        self.zero_affine();
+        if let Some(w) = &self.bn.ws {
+            tch::no_grad(|| {
+                let _ = w.shallow_clone().fill_(scale);
+            });
+        }
+    }
+
     /// Training-mode forward over the global batch; see the module doc.
     fn forward_sync(&self, x_in: &Tensor, group: Option<&ProcessGroup>) -> Tensor {
         let x = &x_in.to_kind(Kind::Float);

@@ -38,7 +38,13 @@ pub struct TemporalConfig {
     /// saddle that 250 fine-tuning steps do not leave (docs/results.md). `copy_open` is `copy`
     /// with the reduction's context half at its random init: still F_t exactly at the start (the
     /// context half of the LayerNorm's output is zero while the context is), and the context's
-    /// content reaches the output at first order from the first step
+    /// content reaches the output at first order from the first step. `copy_gate` is `copy`
+    /// with the context switched on and gated instead, as CoDEPS(+) gates its forecast with a
+    /// zero-initialised last convolution: the DPC's output at scale [`GATE_SCALE`] (its
+    /// projection's BN weight), the reduction's context half zero. The context then gives the
+    /// reduction's C×C context half a gradient from the first step; the output is F_t up to the
+    /// context's share of the LayerNorm's statistics (about 2 % at the default scale,
+    /// `copy_gate_starts_near_the_copy_and_opens_the_context_half`)
     pub init: TemporalInit,
 }
 
@@ -50,7 +56,14 @@ pub enum TemporalInit {
     Default,
     Copy,
     CopyOpen,
+    CopyGate,
 }
+
+/// The DPC's output scale under `temporal.init: copy_gate`: small, so that the context's share
+/// of the merge LayerNorm's statistics moves F_t by about 2 % (mostly a shift of its mean), and not so small that the context
+/// the gate learns to let in stays negligible within a fine-tuning (Adam moves each weight by
+/// about the learning rate a step, whatever its gradient's scale).
+pub const GATE_SCALE: f64 = 0.1;
 
 impl Default for TemporalConfig {
     fn default() -> Self {
@@ -95,7 +108,10 @@ impl TemporalScale {
                 ..Default::default()
             },
         );
-        if matches!(cfg.init, TemporalInit::Copy | TemporalInit::CopyOpen) {
+        if matches!(
+            cfg.init,
+            TemporalInit::Copy | TemporalInit::CopyOpen | TemporalInit::CopyGate
+        ) {
             // context = 0 exactly; the Swin blocks are identities
             dpc.zero_output();
             for b in &blocks {
@@ -115,6 +131,11 @@ impl TemporalScale {
             );
             if let Some(h) = context_half {
                 tch::no_grad(|| merge_reduction.ws.narrow(1, 0, c).copy_(&h));
+            }
+            // copy_gate: the context on at a small scale, the reduction's context half (zero)
+            // the gate
+            if cfg.init == TemporalInit::CopyGate {
+                dpc.scale_output(GATE_SCALE);
             }
         }
         Self {
@@ -249,6 +270,50 @@ mod tests {
         let open = context_scale_gradient(TemporalInit::CopyOpen);
         assert!(closed > 0.0);
         assert!(open > 5.0 * closed, "open {open}, closed {closed}");
+    }
+
+    #[test]
+    fn copy_gate_starts_near_the_copy_and_opens_the_context_half() {
+        tch::manual_seed(4);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = TemporalConfig {
+            init: TemporalInit::CopyGate,
+            ..Default::default()
+        };
+        let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
+        let f = normalised_frames();
+        let current = f.select(1, 3);
+        let y = m.forward_t(&f, true);
+        // near F_t, not exactly: the context's share of the LayerNorm's statistics
+        let rel = ((&y - &current).norm().double_value(&[])) / current.norm().double_value(&[]);
+        assert!(rel > 1e-4 && rel < 0.05, "relative distance to F_t {rel}");
+        // every frame already moves the output a little (through the statistics)
+        let g = f.copy();
+        let _ = g.select(1, 0).g_add_scalar_(1.0);
+        assert!((m.forward_t(&g, true) - &y).abs().max().double_value(&[]) > 0.0);
+        // the gate (the reduction's context half, zero) gets a gradient at once, and it is of
+        // the order of the F_t half's: the context's content, not its statistics
+        let target = Tensor::randn([2, 8, 5, 9], (Kind::Float, Device::Cpu));
+        (y - &target)
+            .pow_tensor_scalar(2)
+            .sum(Kind::Float)
+            .backward();
+        let w = vs.variables()["merge.reduction.weight"].shallow_clone();
+        let half = |o: i64| {
+            w.grad()
+                .narrow(1, o, 8)
+                .abs()
+                .sum(Kind::Float)
+                .double_value(&[])
+        };
+        let (ctx, cur) = (half(0), half(8));
+        assert!(ctx > 1e-3 * cur, "context half {ctx}, current half {cur}");
+        let zero = w.narrow(1, 0, 8).abs().max().double_value(&[]);
+        assert_eq!(zero, 0.0);
+        // the DPC itself is reached only through the (zero) gate and the statistics: its inner
+        // layers learn once the gate opens
+        let bn = vs.variables()["dpc.conv.bn.weight"].shallow_clone();
+        assert!((bn - GATE_SCALE).abs().max().double_value(&[]) < 1e-7);
     }
 
     #[test]
