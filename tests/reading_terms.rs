@@ -104,3 +104,54 @@ fn a_reading_term_before_the_window_is_refused() {
         .expect("Δ = -2 with k = 2 was accepted");
     assert!(format!("{e:#}").contains("data.horizons"), "{e:#}");
 }
+
+#[test]
+fn current_frame_encoder_reads_frame_t_itself() {
+    // `model.forecast.current_frame: encoder`, a random temporal module: Δ = 0 is frame t's own
+    // features decoded (the reading term Δ = −1 of the window one frame later), and the past
+    // frames move the forecast of Δ = 1 but not Δ = 0
+    for model in ["smoke", "depth_ps_plus_smoke"] {
+        let sets = [
+            "data.horizons=[-1,0,1]".to_string(),
+            "model.temporal.init=default".to_string(),
+            "model.forecast.current_frame=encoder".to_string(),
+        ];
+        let cfg = Config::load(&common::repo(&format!("configs/{model}.yaml")), &sets).unwrap();
+        tch::manual_seed(6);
+        let task = build_task(&cfg).unwrap();
+        let k = task.model.past_frames();
+        let [h, w] = cfg.data.resize;
+        let clip = Tensor::rand(
+            [1, k + 1, 3, h as i64, w as i64],
+            (Kind::Float, task.vs.device()),
+        );
+        let (older, newer) = (clip.narrow(1, 0, k), clip.narrow(1, 1, k));
+        let a = tch::no_grad(|| task.model.forward_t(&older, &[0, 1], false));
+        let b = tch::no_grad(|| task.model.forward_t(&newer, &[-1, 1], false));
+        let worst = flat(&a[&0])
+            .iter()
+            .zip(flat(&b[&-1]))
+            .map(|(x, y)| (x - y).abs().max().double_value(&[]))
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-3,
+            "{model}: Δ = 0 is not frame t's reading ({worst})"
+        );
+        let moved = older.copy();
+        let _ = moved.select(1, 0).g_add_scalar_(0.5);
+        let c = tch::no_grad(|| task.model.forward_t(&moved, &[0, 1], false));
+        let d0 = (&c[&0].semantic - &a[&0].semantic)
+            .abs()
+            .max()
+            .double_value(&[]);
+        let d1 = (&c[&1].semantic - &a[&1].semantic)
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(d0 < 1e-4, "{model}: an earlier frame moved Δ = 0 ({d0})");
+        assert!(
+            d1 > 1e-4,
+            "{model}: an earlier frame did not move Δ = 1 ({d1})"
+        );
+    }
+}

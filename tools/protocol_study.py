@@ -37,7 +37,10 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
                     supervised on four frames of each sample, as the Oracle is;
 - temporal_gate     `temporal.init: copy_gate`: the context on at scale 0.1, gated by the merge
                     reduction's zero context half (CoDEPS(+)'s zero last convolution, which does
-                    learn motion in this budget), F_t within about 2 % at the start.
+                    learn motion in this budget), F_t within about 2 % at the start;
+- current_encoder_gate  `forecast.current_frame: encoder` with `copy_gate`: Δ = 0 read from frame
+                    t's own encoder features, so that the spatio-temporal module is trained by
+                    the forecast alone (the Δ = 0 loss asks it to ignore the past).
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
@@ -87,6 +90,7 @@ VARIANTS = {
     "temporal_open": ["model.temporal.init=copy_open"],
     "read_past": ["data.horizons=[-2,-1,0,1]"],
     "temporal_gate": ["model.temporal.init=copy_gate"],
+    "current_encoder_gate": ["model.forecast.current_frame=encoder", "model.temporal.init=copy_gate"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

@@ -14,7 +14,7 @@ use crate::model::config::ModelConfig;
 use crate::model::resnet::{ResNet, ResNetDepth};
 use crate::model::st_conv::{StConvConfig, StConvForecast};
 use crate::model::task::{normalize_imagenet, Forecaster, HorizonOutputs};
-use crate::model::task_decoders::{past_readings, Stacked, TaskDecoders};
+use crate::model::task_decoders::{frame_readings, reading_terms, Stacked, TaskDecoders};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::nn;
@@ -90,7 +90,7 @@ impl Forecaster for CodepsPlus {
             .map(|f| f.narrow(1, f.size()[1] - k, k)) // [B, k, C_i, H_i, W_i]
             .collect();
         let mut maps = self.forecast.forward_t(&per_scale, horizons, train);
-        maps.extend(past_readings(&per_scale, horizons));
+        maps.extend(frame_readings(&per_scale, &reading_terms(horizons)));
         let future = Stacked::from_map(maps);
         self.decoders.forward_stacked(&future, train)
     }

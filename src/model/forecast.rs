@@ -29,6 +29,21 @@ pub struct ForecastConfig {
     /// the identity, zero bias), so an untrained forecaster equals the last-seen frame and
     /// learns the change (docs/architecture.md has what 40 smoke steps give with each)
     pub init: ForecastInit,
+    /// what Δ = 0 (the present frame t) is read from; the paper's Δ = 0 is among its outputs
+    /// and its forecasts start from the spatio-temporal module's F_t, but it does not say which
+    /// features give Δ = 0. `temporal` (default): that F_t. `encoder`: frame t's own encoder
+    /// features, as CoDEPS(+)'s Δ = 0 is its last frame's; the spatio-temporal module then
+    /// feeds the forecasts alone, and the loss of Δ = 0 no longer asks it to ignore the past
+    pub current_frame: CurrentFrame,
+}
+
+/// `model.forecast.current_frame`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CurrentFrame {
+    #[default]
+    Temporal,
+    Encoder,
 }
 
 /// `model.forecast.init`.
@@ -47,6 +62,7 @@ impl Default for ForecastConfig {
             depth: 2,
             num_heads: vec![3, 6, 12, 24],
             init: ForecastInit::Default,
+            current_frame: CurrentFrame::Temporal,
         }
     }
 }
@@ -110,7 +126,7 @@ impl ForecastModule {
     }
 
     /// Features of every horizon Δ ≥ 0 in `horizons` (any order; Δ = 0 is `f_t`; a Δ < 0 is left
-    /// to the caller, `task_decoders::past_readings`).
+    /// to the caller, `task_decoders::frame_readings`).
     ///
     /// # Shapes
     /// `f_t`: per scale `[B, C_s, H_s, W_s]` -> Δ -> per scale `[B, C_s, H_s, W_s]`
@@ -161,6 +177,7 @@ mod tests {
             depth: 2,
             num_heads: vec![3, 6],
             init,
+            current_frame: CurrentFrame::Temporal,
         };
         let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
         let f = vec![

@@ -180,7 +180,7 @@ impl StConvForecast {
     }
 
     /// Features of every Δ ≥ 0 in `horizons` (Δ = 0 is the last frame's features; a Δ < 0 is
-    /// left to the caller, `task_decoders::past_readings`).
+    /// left to the caller, `task_decoders::frame_readings`).
     ///
     /// # Shapes
     /// per scale `[B, T, C_s, H_s, W_s]` (T = k) -> Δ -> per scale `[B, C_s, H_s, W_s]`

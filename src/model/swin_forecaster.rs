@@ -11,11 +11,12 @@
 //! `temporal` / `forecast` modules: encoder + adapter on each frame it is given.
 use crate::model::adapter::FeatureAdapter;
 use crate::model::config::ModelConfig;
-use crate::model::forecast::ForecastModule;
+use crate::model::forecast::{CurrentFrame, ForecastModule};
 use crate::model::swin::SwinTransformer;
 use crate::model::task::normalize_imagenet;
-use crate::model::task_decoders::{past_readings, Stacked};
+use crate::model::task_decoders::{frame_readings, Stacked};
 use crate::model::temporal::TemporalModule;
+use std::collections::BTreeMap;
 use tch::nn;
 use tch::Tensor;
 
@@ -25,6 +26,7 @@ struct Forecasting {
     temporal: TemporalModule,
     forecast: ForecastModule,
     past: i64,
+    current: CurrentFrame,
 }
 
 /// Swin-T encoder (+ temporal and forecasting modules) + adapter.
@@ -55,6 +57,7 @@ impl SwinForecaster {
                 temporal,
                 forecast,
                 past,
+                current: cfg.forecast.current_frame,
             }),
             adapter,
         }
@@ -91,7 +94,8 @@ impl SwinForecaster {
     }
 
     /// Forecast from per-frame features: the five adapted maps of every Δ in `horizons` (Δ = 0
-    /// is F_t; a reading term Δ < 0 is frame t+Δ's own features, [`past_readings`]), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
+    /// is F_t, or frame t's own features under `forecast.current_frame: encoder`; a reading term
+    /// Δ < 0 is frame t+Δ's own features, [`frame_readings`]), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
     /// all horizons.
     ///
     /// # Shapes
@@ -112,9 +116,16 @@ impl SwinForecaster {
             let maps = maps.iter().map(|m| m.repeat([k, 1, 1, 1])).collect();
             return Stacked { horizons: hs, maps };
         };
-        let f_t = fc.temporal.forward_t(per_scale, train);
-        let mut maps = fc.forecast.forward_t(&f_t, horizons, train);
-        maps.extend(past_readings(per_scale, horizons));
+        // read from the frames themselves: the reading terms, and Δ = 0 under
+        // `current_frame: encoder`; the rest from the spatio-temporal F_t
+        let own = |h: i64| h < 0 || (h == 0 && fc.current == CurrentFrame::Encoder);
+        let (read, ahead): (Vec<i64>, Vec<i64>) = horizons.iter().copied().partition(|&h| own(h));
+        let mut maps = BTreeMap::new();
+        if !ahead.is_empty() {
+            let f_t = fc.temporal.forward_t(per_scale, train);
+            maps = fc.forecast.forward_t(&f_t, &ahead, train);
+        }
+        maps.extend(frame_readings(per_scale, &read));
         let future = Stacked::from_map(maps);
         Stacked {
             maps: self.adapter.forward(&future.maps),

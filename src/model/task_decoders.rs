@@ -43,18 +43,19 @@ impl Stacked {
     }
 }
 
-/// The reading terms among `horizons` (docs/config.md, "Reading terms"): for every Δ < 0 the
-/// features of the past frame t+Δ itself, to be decoded like a forecast. Δ >= 0 are left to the
-/// forecaster.
+/// Features read from the frames themselves: for every Δ of `horizons` (each <= 0) the
+/// features of frame t+Δ, to be decoded like a forecast. The callers pick which Δ: the reading
+/// terms Δ < 0 (docs/config.md, "Reading terms") and, under `forecast.current_frame: encoder`,
+/// Δ = 0.
 ///
 /// # Shapes
 /// `per_frame`: per map `[B, T, C, H, W]`, frame T−1 = t -> Δ -> per map `[B, C, H, W]`
 /// (−Δ < T; `ForecastTask::new` checks it against the model's k)
-pub fn past_readings(per_frame: &[Tensor], horizons: &[i64]) -> BTreeMap<i64, Vec<Tensor>> {
+pub fn frame_readings(per_frame: &[Tensor], horizons: &[i64]) -> BTreeMap<i64, Vec<Tensor>> {
     horizons
         .iter()
-        .filter(|&&h| h < 0)
         .map(|&h| {
+            debug_assert!(h <= 0, "a reading of frame t{h:+}");
             let maps = per_frame
                 .iter()
                 .map(|f| f.select(1, f.size()[1] - 1 + h))
@@ -62,6 +63,11 @@ pub fn past_readings(per_frame: &[Tensor], horizons: &[i64]) -> BTreeMap<i64, Ve
             (h, maps)
         })
         .collect()
+}
+
+/// The reading terms of `horizons`: its Δ < 0.
+pub fn reading_terms(horizons: &[i64]) -> Vec<i64> {
+    horizons.iter().copied().filter(|&h| h < 0).collect()
 }
 
 /// Splits stacked outputs back into one entry per horizon (views, no copies).
