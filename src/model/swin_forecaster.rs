@@ -95,8 +95,8 @@ impl SwinForecaster {
 
     /// Forecast from per-frame features: the five adapted maps of every Δ in `horizons` (Δ = 0
     /// is F_t, or frame t's own features under `forecast.current_frame: encoder`; a reading term
-    /// Δ < 0 is frame t+Δ's own features, [`frame_readings`]), stacked horizon-major in ascending Δ ([`Stacked`]); the adapter runs once for
-    /// all horizons.
+    /// Δ < 0 is frame t+Δ's own features, [`frame_readings`]), stacked horizon-major in
+    /// ascending Δ ([`Stacked`]); the adapter runs once for all horizons.
     ///
     /// # Shapes
     /// `per_scale`: `[B, T, C_s, H/s, W/s]` (T = k, oldest first) -> five maps
