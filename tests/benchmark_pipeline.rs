@@ -408,6 +408,31 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = study("no_such_variant");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_variant"));
+    // a finished run whose stamp names another recipe (here: trained at another thread count
+    // than this call's `--set threads=2`), or that has no stamp, is trained again, and its
+    // evals with it; the other runs are kept
+    let stamp = work.join("runs/pdcast-seed1/stamp.json");
+    let text = std::fs::read_to_string(&stamp).unwrap();
+    assert!(text.contains("\"threads=2\""), "{text}");
+    std::fs::write(&stamp, text.replace("\"threads=2\"", "\"threads=1\"")).unwrap();
+    std::fs::remove_file(work.join("runs/oracle-seed2/stamp.json")).unwrap();
+    let redo = ok(&bench(&work, &results, &["--set", "threads=2"]));
+    for line in [
+        "benchmark: runs/pdcast-seed1: was trained with another recipe",
+        "benchmark: train pdcast seed1:",
+        "benchmark: runs/oracle-seed2: has no stamp of what trained it",
+        "benchmark: train oracle seed2:",
+        "benchmark: eval bench final-seed1:",
+        "benchmark: eval seed2 final-seed2:",
+    ] {
+        assert!(redo.contains(line), "{line}:\n{redo}");
+    }
+    for stage in ["pretrain", "init ", "train pdcast:", "train oracle:", "eval bench final:"] {
+        assert!(
+            !redo.contains(&format!("benchmark: {stage}")),
+            "{stage} rerun:\n{redo}"
+        );
+    }
     // the work folder holds ten runs' checkpoints (about 7 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,7 +2,11 @@
 """`make benchmark`: the paper's Table I on synthetic KITTI-360, end to end and resumable.
 
 Stages (each skipped when its output is already there, so an interrupted run resumes where it
-stopped; training itself resumes from its newest checkpoint with `--resume auto`). Every pdcast
+stopped; training itself resumes from its newest checkpoint with `--resume auto`). A training
+run's folder keeps a stamp of what made it (`stamp.json`: its config file's settings, its other
+arguments and, for the fine-tuning runs, the pretrained files it started from); a folder whose
+stamp differs from the current recipe, or that has none, is removed and trained again, so an
+edited configs/bench/*.yaml or another `--set` never leaves an old run in the report. Every pdcast
 command runs in the work folder, so the `checkpoints/pretrained/*.safetensors` paths of the
 configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the files of stage 0:
 
@@ -161,11 +165,11 @@ class Bench:
         (self.work / "runs").mkdir(parents=True, exist_ok=True)
         for model, _, _ in PRETRAIN:
             final = self.ckpt(model, self.pre_steps[model])
+            args = ["train", "--config", self.config(model), "--run-dir", final.parent, "--resume",
+                    "auto", *self.sets("pretrain"), "--set", f"train.steps={self.pre_steps[model]}"]
+            self.fresh(final.parent, args, files=False)
             if not final.is_file():
-                self.run(f"pretrain {model}", ["train", "--config", self.config(model), "--run-dir",
-                                               final.parent, "--resume", "auto", *self.sets("pretrain"),
-                                               "--set", f"train.steps={self.pre_steps[model]}"],
-                         log=self.work / "runs" / f"{model}.log")
+                self.run(f"pretrain {model}", args, log=self.work / "runs" / f"{model}.log")
                 self.expect(final)
         ckpts = [self.ckpt(m, self.pre_steps[m]) for m, _, _ in PRETRAIN]
         files = [self.pretrained / f for f in pretrained_files.FILES]
@@ -188,44 +192,65 @@ class Bench:
             die(f"{ckpt.parent}: no {ckpt.name} after training (the folder holds a run of another "
                 "length, from another BENCH_SCALE?): remove the folder or use another --work")
 
-    def files_stamp(self):
-        """The current pretrained files' sizes and times, as the stamp a run folder keeps."""
+    def files_state(self):
+        """The current pretrained files' sizes and times."""
         files = [self.pretrained / f for f in pretrained_files.FILES]
-        return json.dumps({f.name: [f.stat().st_size, f.stat().st_mtime] for f in files}, sort_keys=True)
+        return {f.name: [f.stat().st_size, f.stat().st_mtime] for f in files}
 
-    def fresh(self, run_dir):
-        """Keeps a run folder only if it started from the current pretrained files: its stamp
-        (their sizes and times, written when it started) must match; a folder without a stamp
-        must hold a file newer than them. Otherwise it is removed and trained again."""
-        files = [self.pretrained / f for f in pretrained_files.FILES]
-        stamp = run_dir / "pretrained.json"
-        if run_dir.is_dir():
-            if stamp.is_file():
-                stale = not self.stamped_current(run_dir)
+    def recipe(self, args):
+        """What a training command makes: its config file's settings (parsed, so that a comment
+        does not count) and its other arguments, with paths relative to the work folder; the run
+        folder and `--resume` are not part of it."""
+        args = [str(a) for a in args]
+        rest, skip = [], False
+        for a in args:
+            if skip:
+                skip = False
+            elif a in ("--config", "--run-dir", "--resume"):
+                skip = True
             else:
-                newest = max((f.stat().st_mtime for f in run_dir.rglob("*") if f.is_file()), default=0)
-                stale = newest < max(f.stat().st_mtime for f in files)
-            if stale:
-                print(f"benchmark: {run_dir.name}: not started from the current pretrained files; "
-                      "trained again", flush=True)
-                shutil.rmtree(run_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(self.files_stamp())
+                rest.append(a.replace(str(self.work) + os.sep, ""))
+        return {"config": bench_config(args[args.index("--config") + 1]), "args": rest}
 
-    def stamped_current(self, run_dir):
-        """Whether a run folder's stamp names the current pretrained files (False without one)."""
-        stamp = run_dir / "pretrained.json"
-        return stamp.is_file() and stamp.read_text() == self.files_stamp()
+    def stamp(self, args, files=True):
+        """A run folder's stamp: the recipe of its training command `args` and, with `files`,
+        the pretrained files it starts from."""
+        s = {"recipe": self.recipe(args)}
+        if files:
+            s["pretrained"] = self.files_state()
+        return json.dumps(s, sort_keys=True)
+
+    def fresh(self, run_dir, args, files=True):
+        """Keeps a run folder only if its stamp is the current one (`stamp`): the same recipe
+        and, with `files`, the same pretrained files. Otherwise it is removed and trained again,
+        and the new folder gets the current stamp."""
+        path = run_dir / "stamp.json"
+        if run_dir.is_dir() and not self.stamped_current(run_dir, args, files):
+            if not path.is_file():
+                why = "has no stamp of what trained it"
+            elif json.loads(path.read_text()).get("recipe") != self.recipe(args):
+                why = "was trained with another recipe (its config file's settings or the --set)"
+            else:
+                why = "was not started from the current pretrained files"
+            print(f"benchmark: {self.rel(run_dir)}: {why}; trained again", flush=True)
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        path.write_text(self.stamp(args, files))
+
+    def stamped_current(self, run_dir, args, files=True):
+        """Whether a run folder's stamp is the current one for training command `args`."""
+        path = run_dir / "stamp.json"
+        return path.is_file() and path.read_text() == self.stamp(args, files)
 
     def train(self):
         for model, _ in MODELS:
             init = self.ckpt(model, 0, init=True)
-            self.fresh(init.parent)
+            args = ["train", "--config", self.config(model), "--run-dir", init.parent,
+                    "--stop-at-step", 0, "--resume", "auto", *self.sets("bench"),
+                    "--set", f"train.steps={self.steps}"]
+            self.fresh(init.parent, args)
             if not init.is_file():
-                self.run(f"init {model}", ["train", "--config", self.config(model), "--run-dir",
-                                           init.parent, "--stop-at-step", 0, "--resume", "auto",
-                                           *self.sets("bench"), "--set", f"train.steps={self.steps}"],
-                         log=self.work / "runs" / f"{model}-init.log")
+                self.run(f"init {model}", args, log=self.work / "runs" / f"{model}-init.log")
             for seed in self.seeds_of(model):
                 final = self.ckpt(model, self.steps, seed=seed)
                 tag = "" if seed == 0 else f" seed{seed}"
@@ -235,12 +260,17 @@ class Bench:
     def fine_tune(self, stage, model, final, extra, log):
         """One fine-tuning run on the benchmark tree from the pretrained files, `extra` set on
         top of configs/bench/MODEL.yaml; skipped when `final` is there and started from them."""
-        self.fresh(final.parent)
+        args = self.fine_tune_args(model, final.parent, extra)
+        self.fresh(final.parent, args)
         if final.is_file():
             return
-        self.run(stage, ["train", "--config", self.config(model), "--run-dir", final.parent, "--resume",
-                         "auto", *self.sets("bench"), "--set", f"train.steps={self.steps}", *extra], log=log)
+        self.run(stage, args, log=log)
         self.expect(final)
+
+    def fine_tune_args(self, model, run_dir, extra):
+        """The `pdcast train` arguments of a fine-tuning run of `model` into `run_dir`."""
+        return ["train", "--config", self.config(model), "--run-dir", run_dir, "--resume", "auto",
+                *self.sets("bench"), "--set", f"train.steps={self.steps}", *extra]
 
     def seeds_of(self, model):
         """The training seeds of a model: every seed of --seeds for PDCast and the Oracle."""

@@ -48,9 +48,9 @@ pretraining tree's (never trained on by any stage: the split to choose a recipe 
 held-out sequences of both benchmark trees (the ones the benchmark reports). `--seed N` runs the
 variants with training seed N beside the benchmark's seed-N PDCast and Oracle, into
 WORK/study-seedN. Resumable:
-finished runs and scored runs are skipped, runs not started from the current stage-0 files are
-trained again, and every variant's keys are checked (`pdcast check-data`) before anything
-trains. Writes WORK/study/table.md and table.json after each variant; the rows of variants run
+finished runs and scored runs are skipped, runs not started from the current stage-0 files or
+with another recipe (an edited variant, config or `--set`; the run's stamp) are trained again,
+and every variant's keys are checked (`pdcast check-data`) before anything trains. Writes WORK/study/table.md and table.json after each variant; the rows of variants run
 by earlier calls stay in them while they hold (trained from the current stage-0 files, scored
 after their checkpoint).
 
@@ -134,12 +134,11 @@ def main():
             j = json.loads(mj.read_text())
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
-    done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table)
+    done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table, a.seed)
     save(study, table, done, b.steps, a.seed)  # the reference rows and the earlier variants
     for v in names:
         final = variant_ckpt(b, study, v)
-        b.fine_tune(f"train {v}", "pdcast", final, [*sets(v), "--set", f"seed={a.seed}"],
-                    study / "runs" / f"{v}.log")
+        b.fine_tune(f"train {v}", "pdcast", final, variant_args(v, a.seed), study / "runs" / f"{v}.log")
         for tree in TREES:
             j = b.score(tree, v, [final, oracle], study / "eval" / tree / v)
             table[tree][v] = j["horizons"]
@@ -149,14 +148,15 @@ def main():
     print(f"protocol-study: wrote {study / 'table.md'}")
 
 
-def earlier(b, study, oracle, candidates, table):
-    """The variants of earlier calls whose rows still hold: trained from the current pretrained
-    files (the run's stamp), and scored on every split after their checkpoint and the Oracle's.
-    Their rows join `table`; returns their names."""
+def earlier(b, study, oracle, candidates, table, seed):
+    """The variants of earlier calls whose rows still hold: trained with the current recipe from
+    the current pretrained files (the run's stamp), and scored on every split after their
+    checkpoint and the Oracle's. Their rows join `table`; returns their names."""
     kept = []
     for v in candidates:
         final = variant_ckpt(b, study, v)
-        if not (final.is_file() and b.stamped_current(final.parent)):
+        args = b.fine_tune_args("pdcast", final.parent, variant_args(v, seed))
+        if not (final.is_file() and b.stamped_current(final.parent, args)):
             continue
         evals = [study / "eval" / tree / v / "metrics.json" for tree in TREES]
         if all(benchmark.scored(e, [final, oracle]) for e in evals):
@@ -184,6 +184,11 @@ def write(path, text):
 
 def sets(variant):
     return [x for kv in VARIANTS[variant] for x in ("--set", kv)]
+
+
+def variant_args(variant, seed):
+    """The `--set`s of a variant's fine-tuning run on top of the benchmark's."""
+    return [*sets(variant), "--set", f"seed={seed}"]
 
 
 def lines(table, names, steps, seed):
