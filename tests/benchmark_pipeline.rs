@@ -427,7 +427,13 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     ] {
         assert!(redo.contains(line), "{line}:\n{redo}");
     }
-    for stage in ["pretrain", "init ", "train pdcast:", "train oracle:", "eval bench final:"] {
+    for stage in [
+        "pretrain",
+        "init ",
+        "train pdcast:",
+        "train oracle:",
+        "eval bench final:",
+    ] {
         assert!(
             !redo.contains(&format!("benchmark: {stage}")),
             "{stage} rerun:\n{redo}"
