@@ -451,6 +451,7 @@ fn config_values_and_keys_are_checked() {
     assert_eq!(c.data.horizons, vec![5, 0, 3]);
     let c = pdcast::config::Config::from_yaml("data:\n  horizons: [-3, 0, 1]\n", &[]).unwrap();
     assert_eq!(c.data.forecast_horizons(), vec![0, 1]);
+    assert_eq!(c.data.forecasts_only().horizons, vec![0, 1]);
     assert!(c.data.check_forecast_horizons().is_err());
     // an empty file (or one of comments only) is named as such
     for (name, text) in [

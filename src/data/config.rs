@@ -265,7 +265,18 @@ impl Default for DataConfig {
 impl DataConfig {
     /// The horizons a trained model forecasts: `horizons` without the reading terms (Δ < 0).
     pub fn forecast_horizons(&self) -> Vec<i64> {
-        self.horizons.iter().copied().filter(|&h| h >= 0).collect()
+        forecasts(&self.horizons)
+    }
+
+    /// This config with the reading terms taken out of every dataset's horizons: what scoring
+    /// the forecasts of a run trained on it reads (validation during training).
+    pub fn forecasts_only(&self) -> DataConfig {
+        let mut d = self.clone();
+        d.horizons = forecasts(&self.horizons);
+        for m in &mut d.mixed {
+            m.horizons = forecasts(&m.horizons);
+        }
+        d
     }
 
     /// For the commands that forecast or score (`eval`, `predict`, `stream`): every horizon
@@ -456,6 +467,11 @@ fn check_horizons(key: &str, horizons: &[i64], past: usize) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The forecasts among `horizons` (Δ >= 0), in order.
+fn forecasts(horizons: &[i64]) -> Vec<i64> {
+    horizons.iter().copied().filter(|&h| h >= 0).collect()
 }
 
 /// The first value that occurs twice in `v` (any order).

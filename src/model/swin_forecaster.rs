@@ -120,11 +120,12 @@ impl SwinForecaster {
         // `current_frame: encoder`; the rest from the spatio-temporal F_t
         let own = |h: i64| h < 0 || (h == 0 && fc.current == CurrentFrame::Encoder);
         let (read, ahead): (Vec<i64>, Vec<i64>) = horizons.iter().copied().partition(|&h| own(h));
-        let mut maps = BTreeMap::new();
-        if !ahead.is_empty() {
+        let mut maps = if ahead.is_empty() {
+            BTreeMap::new()
+        } else {
             let f_t = fc.temporal.forward_t(per_scale, train);
-            maps = fc.forecast.forward_t(&f_t, &ahead, train);
-        }
+            fc.forecast.forward_t(&f_t, &ahead, train)
+        };
         maps.extend(frame_readings(per_scale, &read));
         let future = Stacked::from_map(maps);
         Stacked {

@@ -242,8 +242,8 @@ impl ForecastTask {
             }
         }
         let k = model.past_frames();
-        if let Some(h) = objective.horizons.iter().find(|&&h| h <= -k) {
-            if model.input() == FrameInput::Past {
+        if model.input() == FrameInput::Past {
+            if let Some(h) = objective.horizons.iter().find(|&&h| h <= -k) {
                 bail!(
                     "key `data.horizons`: the reading term Δ = {h} needs frame t{h}, and the \
                      model reads k = {k} past frames (t{:+}..t)",

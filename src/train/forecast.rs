@@ -30,10 +30,7 @@ impl Task for ForecastTask {
         };
         // the forecasts are watched; a reading term (Δ < 0) is a training loss, not scored
         let mut scored = cfg.clone();
-        scored.data.horizons = cfg.data.forecast_horizons();
-        for m in &mut scored.data.mixed {
-            m.horizons.retain(|&h| h >= 0);
-        }
+        scored.data = cfg.data.forecasts_only();
         let out = evaluate(&scored, self, &opts)?;
         let mut v: Vec<(String, f64)> = out.model.scalars().into_iter().collect();
         if let Some(m) = out.model.pdcq_mean() {
