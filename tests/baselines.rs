@@ -159,6 +159,8 @@ fn codeps_plus_trains_reloads_and_evaluates() {
     assert_eq!(task.model.past_frames(), 2);
     assert_eq!(cfg.data.past_frames, 3);
     eval_rows("codeps_plus_smoke.yaml", &run, 2, "codeps_plus");
+    // its ResNet-101 checkpoints are about 1 GB: do not leave them in the temp folder
+    std::fs::remove_dir_all(&run).unwrap();
 }
 
 #[test]
@@ -206,6 +208,7 @@ fn oracle_trains_reloads_and_evaluates() {
         "{err}"
     );
     assert!(!out.exists());
+    std::fs::remove_dir_all(&run).unwrap();
 }
 
 #[test]
@@ -214,6 +217,7 @@ fn depth_ps_plus_trains_together_and_apart() {
     finite_metrics(&run, 2);
     reload(&run, 2, "depth_ps_plus");
     eval_rows("depth_ps_plus_smoke.yaml", &run, 2, "depth_ps_plus");
+    std::fs::remove_dir_all(&run).unwrap();
 
     // apart: only the depth branch (and PoseNet) learns; the panoptic branch keeps its init
     let (run, err) = train(
@@ -245,6 +249,7 @@ fn depth_ps_plus_trains_together_and_apart() {
     };
     assert_eq!(changed("panoptic."), 0, "a frozen branch changed");
     assert!(changed("depth.") > 0 && changed("pose.") > 0);
+    std::fs::remove_dir_all(&run).unwrap();
 }
 
 /// Trainable parameters of every model at full size (Swin-T, ResNet-101, CoDEPS decoders,
