@@ -55,6 +55,7 @@ by earlier calls stay in them while they hold (trained from the current stage-0 
 after their checkpoint).
 
 Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--seed N] [--limit N] [--tiny]
+       [--steps-base N]
 """
 import argparse
 import json
@@ -107,12 +108,15 @@ def main():
                         "0..BENCH_SEEDS-1)")
     p.add_argument("--limit", type=int, default=0, help="score at most N anchors per tree (0 = all)")
     p.add_argument("--tiny", action="store_true", help="the benchmark's --tiny scale (for tests)")
+    p.add_argument("--steps-base", type=int, default=None,
+                   help="the benchmark's --steps-base of that work folder (default: the benchmark's)")
     a = p.parse_args()
     names = [] if a.variants in ("", "none") else a.variants.split(",")  # none: the reference rows only
     for v in names:
         if v not in VARIANTS:
             benchmark.die(f"--variants: unknown variant `{v}` (known: {', '.join(VARIANTS)})")
     args = ["--work", a.work, "--bin", a.bin, "--limit", str(a.limit)] + (["--tiny"] if a.tiny else [])
+    args += [] if a.steps_base is None else ["--steps-base", str(a.steps_base)]
     b = benchmark.Bench(benchmark.checked(benchmark.parser().parse_args(args)))
     study = b.work / ("study" if a.seed == 0 else f"study-seed{a.seed}")
     study.mkdir(exist_ok=True)

@@ -1,6 +1,6 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)] // each test file uses a different subset
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The project venv's Python (PDCAST_PYTHON, else .venv/bin/python of the checkout).
@@ -66,12 +66,37 @@ pub fn gen_tree(kind: &str, dir: &std::path::Path, extra: &[&str]) -> PathBuf {
     root
 }
 
-/// A fresh temporary directory for one test.
-pub fn tmpdir(name: &str) -> PathBuf {
+/// A fresh temporary directory for one test, removed when the test passes and kept when it
+/// fails (for a look at what the failing run wrote): `tmpdir` hands out the guard.
+pub struct TestDir(PathBuf);
+
+impl std::ops::Deref for TestDir {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TestDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh temporary directory for one test (see `TestDir`).
+pub fn tmpdir(name: &str) -> TestDir {
     let d = std::env::temp_dir().join(format!("pdcast-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TestDir(d)
 }
 
 /// The synthetic tree `configs/*_smoke.yaml` read (`data/synthetic/kitti360`, the Makefile's
