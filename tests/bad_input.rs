@@ -89,7 +89,7 @@ fn smoke_run() -> &'static (PathBuf, String) {
             "0",
         ]);
         assert!(o.status.success(), "train: {}", stderr(&o));
-        (run, stderr(&o))
+        (run.keep(), stderr(&o))
     })
 }
 
@@ -198,8 +198,8 @@ fn export_never_writes_over_its_input_or_a_checkpoint() {
 }
 
 /// The fixture KITTI-360 tree (48×64, 12 frames) and a smoke config reading it (the smoke
-/// model's 64×192 feed).
-fn fixture_tree(name: &str) -> (PathBuf, PathBuf) {
+/// model's 64×192 feed), with the folder's guard.
+fn fixture_tree(name: &str) -> (common::TestDir, PathBuf, PathBuf) {
     let d = tmpdir(name);
     let root = d.join("k360");
     data_fixtures::kitti360(&root);
@@ -211,7 +211,7 @@ fn fixture_tree(name: &str) -> (PathBuf, PathBuf) {
     );
     assert_ne!(text, smoke);
     std::fs::write(&cfg, text).unwrap();
-    (root, cfg)
+    (d, root, cfg)
 }
 
 fn check_data(cfg: &Path) -> Output {
@@ -233,7 +233,7 @@ fn has_problem(cfg: &Path, file: &str, what: &str) {
 #[test]
 fn bad_intrinsics_and_poses_are_errors_everywhere() {
     use data_fixtures::{CX, CY, FX, H, SEQ, W};
-    let (root, cfg) = fixture_tree("calib");
+    let (_dir, root, cfg) = fixture_tree("calib");
     let persp = root.join("calibration/perspective.txt");
     let good = std::fs::read_to_string(&persp).unwrap();
     let p_rect = |fx: f64, fy: f64, cx: f64| {
@@ -310,7 +310,7 @@ fn bad_intrinsics_and_poses_are_errors_everywhere() {
 #[test]
 fn semantic_ids_outside_the_label_table_are_reported_and_warned_once() {
     use data_fixtures::{k360_semantic, kitti360_semantic_path, save_gray8, FRAMES, H, W};
-    let (root, cfg) = fixture_tree("semantic");
+    let (_dir, root, cfg) = fixture_tree("semantic");
     // raw id 200 in a 3×2 corner of every label map (ids 0..=44 and 255 are in the tables)
     for f in 0..FRAMES {
         save_gray8(&kitti360_semantic_path(&root, f), W, H, |x, y| {
@@ -366,7 +366,7 @@ fn eval_refuses_a_reading_term() {
 
 #[test]
 fn eval_names_a_missing_input_frame() {
-    let (root, cfg) = fixture_tree("missing-frame");
+    let (_dir, root, cfg) = fixture_tree("missing-frame");
     std::fs::remove_file(data_fixtures::kitti360_image_path(&root, 7)).unwrap();
     let out = tmpdir("missing-frame-eval");
     let o = eval_smoke(&cfg, &out, &["--limit", "1"]);

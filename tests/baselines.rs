@@ -7,14 +7,14 @@ use pdcast::config::Config;
 use pdcast::model::task::{ForecastTask, FrameInput};
 use pdcast::run::{build_task, load_checkpoint_task};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
 mod common;
 
 /// `pdcast train --config configs/<config> --set train.steps=<steps> <sets>` in a fresh run
 /// directory, from the repository root; returns the run directory and stderr.
-fn train(config: &str, name: &str, steps: u64, sets: &[&str]) -> (PathBuf, String) {
+fn train(config: &str, name: &str, steps: u64, sets: &[&str]) -> (common::TestDir, String) {
     common::smoke_data();
     let run = common::tmpdir(name);
     let mut args = vec![

@@ -70,6 +70,15 @@ pub fn gen_tree(kind: &str, dir: &std::path::Path, extra: &[&str]) -> PathBuf {
 /// fails (for a look at what the failing run wrote): `tmpdir` hands out the guard.
 pub struct TestDir(PathBuf);
 
+impl TestDir {
+    /// The path, the folder no longer removed by the guard (for a folder shared past one test).
+    pub fn keep(self) -> PathBuf {
+        let path = self.0.clone();
+        std::mem::forget(self);
+        path
+    }
+}
+
 impl std::ops::Deref for TestDir {
     type Target = PathBuf;
     fn deref(&self) -> &PathBuf {
@@ -80,6 +89,12 @@ impl std::ops::Deref for TestDir {
 impl AsRef<Path> for TestDir {
     fn as_ref(&self) -> &Path {
         &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TestDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
     }
 }
 
