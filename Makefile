@@ -92,16 +92,16 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # pretrained weights stood in for by single-frame models trained on their own tree and written
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
 # configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with
-# BENCH_SEEDS training seeds, 3 by default, the baselines with BENCH_BASELINE_SEEDS, 2); eval, tables and plots; resumable (run it again
+# BENCH_SEEDS training seeds, 3 by default, the baselines with BENCH_BASELINE_SEEDS, 2 by default); eval, tables and plots; resumable (run it again
 # after an interruption; a run whose stamp names other settings is trained again). At 250 fine-tuning steps and three seeds: 49.7 minutes as the report's
 # table adds up (docs/results.md; its stages measured on two days), 45-46 at the fast 2-core
 # speed of the seventh session, an estimated 75 at the eighth session's slower training speed;
 # run alone after the build; BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 BENCH_SEEDS ?= 3
-BENCH_BASELINE_SEEDS ?= 2
+BENCH_BASELINE_SEEDS ?=
 benchmark: build
-	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE) --seeds $(BENCH_SEEDS) --baseline-seeds $(BENCH_BASELINE_SEEDS)
+	$(VPY) tools/benchmark.py --scale $(BENCH_SCALE) --seeds $(BENCH_SEEDS) $(if $(BENCH_BASELINE_SEEDS),--baseline-seeds $(BENCH_BASELINE_SEEDS))
 
 # Item by item, what the loss and the fine-tuning choices do under the benchmark's protocol:
 # PDCast fine-tuned again from `make benchmark`'s stage-0 files with one change each, scored

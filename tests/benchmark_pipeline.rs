@@ -1,7 +1,7 @@
 //! `make benchmark` at a tiny scale (`tools/benchmark.py --tiny`: 2 steps on 2-sequence trees),
 //! so the pipeline cannot rot: trees, stage 0 (the single-frame models and the pretrained files
 //! written through tools/convert_weights.py, loaded by every model's `model.init`), the four
-//! models' step-0 and fine-tuned checkpoints (PDCast and the Oracle with three seeds), the evals,
+//! models' step-0 and fine-tuned checkpoints (PDCast and the Oracle with three seeds, the baselines two), the evals,
 //! the report written between its markers (the hand-written text around it kept), its tables
 //! equal to the evals' metrics.json (seeded rows the mean of their seeds), the plots, and the
 //! resume that skips finished stages.
@@ -71,6 +71,8 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "train oracle seed1",
         "train pdcast seed2",
         "train oracle seed2",
+        "train codeps_plus seed1",
+        "train depth_ps_plus seed1",
         "eval seed2 final",
         "eval seed2 final-seed1",
         "eval seed2 final-seed2",
@@ -223,8 +225,31 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     };
     let (j1, j2) = (seed_eval(1), seed_eval(2));
     assert_eq!(j1["model"], "pdcast");
-    assert_eq!(j1["rows"][0]["model"], "oracle");
+    let rows_of = |v: &serde_json::Value| -> Vec<String> {
+        v["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["model"].as_str().unwrap().to_string())
+            .collect()
+    };
+    // seed 1: every model (the baselines have two seeds); seed 2: PDCast and the Oracle
+    assert_eq!(rows_of(&j1), ["codeps_plus", "depth_ps_plus", "oracle"]);
+    assert_eq!(rows_of(&j2), ["oracle"]);
     assert!(md.contains("the mean of three training seeds (0, 1 and 2)"));
+    assert!(md.contains("CoDEPS(+) and [Depth + PS](+): the mean of two training seeds (0 and 1)"));
+    // a baseline's row: the mean of its two seeds, each seed its own row
+    let c = row(&md, heading, "CoDEPS(+)");
+    let c1 = row(&md, heading, "CoDEPS(+) seed 1");
+    for (k, h) in ["t+0", "t+1", "t+3", "t+5"].iter().enumerate() {
+        let pq = |v: &serde_json::Value| v["horizons"][h]["pq"].as_f64().unwrap();
+        assert_eq!(c1[2 + 3 * k], format!("{:.2}", pq(&j1["rows"][0])), "{h}");
+        let cell: f64 = c[2 + 3 * k].parse().unwrap();
+        assert!(
+            (cell - (pq(&j["rows"][0]) + pq(&j1["rows"][0])) / 2.0).abs() < 0.0051,
+            "{h}: {cell}"
+        );
+    }
     let mean = row(&md, heading, "PDCast");
     let s1 = row(&md, heading, "PDCast seed 1");
     let s2 = row(&md, heading, "PDCast seed 2");
@@ -309,6 +334,22 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     let bad = bench(&work, &results, &["--seeds", "0"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: BENCH_SEEDS"));
+    let bad = bench(&work, &results, &["--baseline-seeds", "4"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).starts_with("error: BENCH_BASELINE_SEEDS"));
+    // one baseline seed: nothing trained, the seed-1 evals scored again for their new
+    // checkpoint lists (an eval counts only for exactly its checkpoints), one baseline row each
+    let one = ok(&bench(
+        &work,
+        &results,
+        &["--set", "threads=2", "--baseline-seeds", "1"],
+    ));
+    assert!(!one.contains("benchmark: train "), "{one}");
+    assert!(one.contains("benchmark: eval bench final-seed1:"), "{one}");
+    assert!(!one.contains("benchmark: eval bench final-seed2:"), "{one}");
+    let md1 = std::fs::read_to_string(&results).unwrap();
+    assert!(!md1.contains("CoDEPS(+) seed 1"));
+    assert_eq!(rows_of(&seed_eval(1)), ["oracle"]);
     // `make protocol-study` on this work folder: two variants fine-tuned from the same files,
     // scored beside the benchmark's Oracle; resumed, nothing is trained or scored again
     let study_seed = |variants: &str, seed: &str| {
@@ -439,7 +480,7 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "{stage} rerun:\n{redo}"
         );
     }
-    // the work folder holds ten runs' checkpoints (about 7 GB): do not leave it behind
+    // the work folder holds twelve runs' checkpoints (about 8 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -357,8 +357,8 @@ class Bench:
             L += [f"PDCast, the Oracle and the Last seen frame: the mean of {self.seed_words()}"
                   + ("" if self.a.baseline_seeds == 1 else
                      f"; CoDEPS(+) and [Depth + PS](+): the mean of {self.seed_words(baselines=True)}")
-                  + "; the rows after the first five are the seeds apart.", ""]
-            L += self.main_table(rows, order + seeds, hs)
+                  + ("; the rows after the first five are the seeds apart." if self.a.seeds > 1 else "."), ""]
+            L += self.main_table(rows, order + [n for n in seeds if n in rows], hs)
             L += ["", "PDCast's PQ as a share of the Oracle's (the paper, KITTI-360 Tab. I: "
                   + " / ".join(f"{v} %" for v in PAPER_SHARE.values()) + " at t+1 / t+3 / t+5): "
                   + " / ".join(f"{100 * rows['PDCast'][h]['pq'] / max(rows['Oracle'][h]['pq'], 1e-9):.0f} %"
@@ -652,7 +652,10 @@ def scored(metrics_json, ckpts):
     if not (metrics_json.is_file()
             and all(c.is_file() and metrics_json.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
         return False
-    j = json.loads(metrics_json.read_text())
+    try:
+        j = json.loads(metrics_json.read_text())
+    except ValueError:  # a cut-off file: score again
+        return False
     listed = [j.get("checkpoint")] + [r.get("checkpoint") for r in j.get("rows", [])]
     return [str(Path(c).resolve()) for c in listed if c] == [str(Path(c).resolve()) for c in ckpts]
 
@@ -775,9 +778,9 @@ def parser():
     p.add_argument("--limit", type=int, default=0, help="evaluate at most N anchors per tree (0 = all)")
     p.add_argument("--seeds", default=os.environ.get("BENCH_SEEDS", "3"),
                    help="training seeds of PDCast and the Oracle, 0..N-1 (BENCH_SEEDS; default 3)")
-    p.add_argument("--baseline-seeds", default=os.environ.get("BENCH_BASELINE_SEEDS", "2"),
+    p.add_argument("--baseline-seeds", default=os.environ.get("BENCH_BASELINE_SEEDS") or None,
                    help="training seeds of CoDEPS(+) and [Depth + PS](+), 0..N-1, at most --seeds "
-                        "(BENCH_BASELINE_SEEDS; default 2)")
+                        "(BENCH_BASELINE_SEEDS; default 2, or --seeds if that is 1)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra config override for every train and eval (e.g. device=cpu)")
     p.add_argument("--tiny", action="store_true",
@@ -801,7 +804,7 @@ def checked(a):
         a.seeds = 0
     if a.seeds < 1:
         die(f"BENCH_SEEDS {seeds}: must be a whole number, at least 1")
-    bseeds = a.baseline_seeds
+    bseeds = a.baseline_seeds = min(2, a.seeds) if a.baseline_seeds is None else a.baseline_seeds
     try:
         a.baseline_seeds = int(a.baseline_seeds)
     except ValueError:
