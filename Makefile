@@ -93,9 +93,9 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # through tools/convert_weights.py (configs/bench/pretrain_*.yaml); the four models of
 # configs/bench/*.yaml fine-tuned from them under one budget (PDCast and the Oracle with
 # BENCH_SEEDS training seeds, 3 by default, the baselines with BENCH_BASELINE_SEEDS, 2 by default); eval, tables and plots; resumable (run it again
-# after an interruption; a run whose stamp names other settings is trained again). At 250 fine-tuning steps and three seeds: 49.7 minutes as the report's
-# table adds up (docs/results.md; its stages measured on two days), 45-46 at the fast 2-core
-# speed of the seventh session, an estimated 75 at the eighth session's slower training speed;
+# after an interruption; a run whose stamp names other settings is trained again). At 250 fine-tuning steps, three seeds
+# (two for the baselines): about 67 minutes from a fresh work folder at the speeds of the
+# report's stages (docs/results.md), about 78 at the tenth session's slower training speed;
 # run alone after the build; BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 BENCH_SEEDS ?= 3
