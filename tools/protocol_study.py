@@ -35,6 +35,9 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
 - read_past         reading terms Δ = −2, −1 besides Δ ∈ {0, 1} (`data.horizons` [-2, -1, 0, 1]):
                     the past frames t−2, t−1 decoded from their own features, so that PDCast is
                     supervised on four frames of each sample, as the Oracle is;
+- read_past_share   read_past with horizon weights 0.25, 0.25, 0.5, 1: the three read frames
+                    share half the loss and the forecast keeps the other half, as in the base
+                    (a test of the loss-share reading of read_past's forecast drop);
 - temporal_gate     `temporal.init: copy_gate`: the context on at scale 0.1, gated by the merge
                     reduction's zero context half (CoDEPS(+)'s zero last convolution, which does
                     learn motion in this budget), F_t within about 2 % at the start;
@@ -90,6 +93,7 @@ VARIANTS = {
     "depth_lr2": ["optim.groups=[{prefix: depth_head., lr_mult: 2}]"],
     "temporal_open": ["model.temporal.init=copy_open"],
     "read_past": ["data.horizons=[-2,-1,0,1]"],
+    "read_past_share": ["data.horizons=[-2,-1,0,1]", "loss.horizon_weights=[0.25,0.25,0.5,1]"],
     "temporal_gate": ["model.temporal.init=copy_gate"],
     "current_encoder_gate": ["model.forecast.current_frame=encoder", "model.temporal.init=copy_gate"],
 }
