@@ -33,6 +33,16 @@ fn ok(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Asserts that a benchmark call's output `out` (`what`) ran none of `stages`.
+fn ran_none(out: &str, what: &str, stages: &[&str]) {
+    for stage in stages {
+        assert!(
+            !out.contains(&format!("benchmark: {stage}")),
+            "{what}: {stage} rerun:\n{out}"
+        );
+    }
+}
+
 /// The cells of the first table row named `name` after `heading`.
 fn row(md: &str, heading: &str, name: &str) -> Vec<String> {
     let at = md
@@ -306,21 +316,20 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     std::fs::remove_file(work.join("eval/seed2/final/metrics.json")).unwrap();
     let again = ok(&bench(&work, &results, &["--set", "threads=2"]));
     assert!(again.contains("benchmark: eval seed2 final:"), "{again}");
-    for stage in [
-        "gen-data",
-        "pretrain",
-        "init ",
-        "train ",
-        "eval bench",
-        "eval seed2 final-seed1",
-        "eval seed2 final-seed2",
-        "pretrained files",
-    ] {
-        assert!(
-            !again.contains(&format!("benchmark: {stage}")),
-            "{stage} rerun:\n{again}"
-        );
-    }
+    ran_none(
+        &again,
+        "resumed",
+        &[
+            "gen-data",
+            "pretrain",
+            "init ",
+            "train ",
+            "eval bench",
+            "eval seed2 final-seed1",
+            "eval seed2 final-seed2",
+            "pretrained files",
+        ],
+    );
     let md2 = std::fs::read_to_string(&results).unwrap();
     assert_eq!(
         row(&md2, heading, "PDCast seed 0"),
@@ -344,9 +353,12 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         &results,
         &["--set", "threads=2", "--baseline-seeds", "1"],
     ));
-    assert!(!one.contains("benchmark: train "), "{one}");
     assert!(one.contains("benchmark: eval bench final-seed1:"), "{one}");
-    assert!(!one.contains("benchmark: eval bench final-seed2:"), "{one}");
+    ran_none(
+        &one,
+        "--baseline-seeds 1",
+        &["train ", "eval bench final-seed2:"],
+    );
     let md1 = std::fs::read_to_string(&results).unwrap();
     assert!(!md1.contains("CoDEPS(+) seed 1"));
     assert_eq!(rows_of(&seed_eval(1)), ["oracle"]);
@@ -468,18 +480,17 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     ] {
         assert!(redo.contains(line), "{line}:\n{redo}");
     }
-    for stage in [
-        "pretrain",
-        "init ",
-        "train pdcast:",
-        "train oracle:",
-        "eval bench final:",
-    ] {
-        assert!(
-            !redo.contains(&format!("benchmark: {stage}")),
-            "{stage} rerun:\n{redo}"
-        );
-    }
+    ran_none(
+        &redo,
+        "restamped",
+        &[
+            "pretrain",
+            "init ",
+            "train pdcast:",
+            "train oracle:",
+            "eval bench final:",
+        ],
+    );
     // the work folder holds twelve runs' checkpoints (about 8 GB): do not leave it behind
     std::fs::remove_dir_all(&dir).unwrap();
 }
