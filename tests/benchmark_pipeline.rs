@@ -204,6 +204,26 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         .map(|r| r["model"].as_str().unwrap())
         .collect();
     assert_eq!(models, ["codeps_plus", "depth_ps_plus", "oracle"]);
+    // the benchmark tree scored on its validation sequences, the second tree on all of its own
+    // (the list `all`: its train list, then its val list)
+    let lines = |tree: &str, split: &str| -> usize {
+        let list =
+            format!("data/{tree}/data_2d_semantics/train/2013_05_28_drive_{split}_frames.txt");
+        std::fs::read_to_string(work.join(list))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    let listed = |v: &serde_json::Value| v["entries"][0]["listed"].as_u64().unwrap() as usize;
+    assert_eq!(listed(&j), lines("bench_kitti360", "val"));
+    let second_eval = |when: &str| -> serde_json::Value {
+        let path = work.join(format!("eval/seed2/{when}/metrics.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let all = lines("second_kitti360", "train") + lines("second_kitti360", "val");
+    assert!(lines("second_kitti360", "val") < all);
+    assert_eq!(lines("second_kitti360", "all"), all);
+    assert_eq!(listed(&second_eval("final")), all);
     assert_eq!(j["last_seen"]["source"], "oracle");
     assert_eq!(
         j["last_seen"]["horizons"],
@@ -312,10 +332,21 @@ fn benchmark_pipeline_end_to_end_and_resume() {
     assert!(work
         .join("runs/pdcast-init/step-00000000.safetensors")
         .is_file());
-    // resumed: finished stages are skipped, a missing eval is redone, the report rewritten
+    // resumed: finished stages are skipped, a missing eval is redone and so is one made on
+    // another list (an eval of the second tree's validation sequences alone, before it was
+    // scored on all of them), the report rewritten
     std::fs::remove_file(work.join("eval/seed2/final/metrics.json")).unwrap();
+    let old_list = work.join("eval/seed2/final-seed2/metrics.json");
+    let mut old = second_eval("final-seed2");
+    old["entries"][0]["listed"] = lines("second_kitti360", "val").into();
+    std::fs::write(&old_list, old.to_string()).unwrap();
     let again = ok(&bench(&work, &results, &["--set", "threads=2"]));
     assert!(again.contains("benchmark: eval seed2 final:"), "{again}");
+    assert!(
+        again.contains("benchmark: eval seed2 final-seed2:"),
+        "{again}"
+    );
+    assert_eq!(listed(&second_eval("final-seed2")), all);
     ran_none(
         &again,
         "resumed",
@@ -326,7 +357,6 @@ fn benchmark_pipeline_end_to_end_and_resume() {
             "train ",
             "eval bench",
             "eval seed2 final-seed1",
-            "eval seed2 final-seed2",
             "pretrained files",
         ],
     );

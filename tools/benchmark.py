@@ -12,8 +12,9 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
 
 1. three synthetic trees (`pdcast gen-data kitti360`, default scene statistics): the benchmark
    tree (train split = its first sequences, validation = its last max(1, N/5) sequences, never
-   trained on), a second tree from another seed, of which only the validation split is used, and
-   the pretraining tree (a third seed), of which only the train split is used;
+   trained on), a second tree from another seed, trained on by nothing and scored on all its
+   sequences (the list `all`, its train list then its val list, written here), and the
+   pretraining tree (a third seed), of which stage 0 trains on the train split;
 2. stage 0, the paper's initialisation (§IV-A: Swin-T and CoDEPS weights, which do not exist
    here): the single-frame Swin model (configs/bench/pretrain_swin.yaml) and the single-frame
    CoDEPS model (configs/bench/pretrain_codeps.yaml) trained on the pretraining tree, then
@@ -27,7 +28,7 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
    fine-tuning run (`train.steps` × BENCH_SCALE steps, the same for every model); PDCast and the
    Oracle (the single-frame model behind the Last-seen row) with every seed of `--seeds` (3:
    seeds 0, 1 and 2), the baselines with the first `--baseline-seeds` of them (2: seeds 0 and 1);
-4. `pdcast eval` of every model on both validation splits, PDCast first; the Last-seen-frame row
+4. `pdcast eval` of every model on the held-out sequences of both trees, PDCast first; the Last-seen-frame row
    is the Oracle's prediction of frame t copied to every horizon (the paper's row: a single-frame
    model applied to the last observed frame), beside each model's own t+0 copy; the same at step 0;
 5. the report: tables (every model as the mean of its seeds, each seed listed), checks,
@@ -96,10 +97,10 @@ class Bench:
         self.timings_path = self.work / "timings.json"
         self.timings = json.loads(self.timings_path.read_text()) if self.timings_path.is_file() else {}
         self.steps = max(1, round(a.steps_base * a.scale))
-        self.trees = {
-            "bench": dict(seed=a.seed, dir=self.work / "data" / "bench_kitti360"),
-            "seed2": dict(seed=a.seed + 1, dir=self.work / "data" / "second_kitti360"),
-            "pretrain": dict(seed=a.seed + 10, dir=self.work / "data" / "pretrain_kitti360"),
+        self.trees = {  # split: the list each tree is scored on (`all`: every sequence)
+            "bench": dict(seed=a.seed, dir=self.work / "data" / "bench_kitti360", split="val"),
+            "seed2": dict(seed=a.seed + 1, dir=self.work / "data" / "second_kitti360", split="all"),
+            "pretrain": dict(seed=a.seed + 10, dir=self.work / "data" / "pretrain_kitti360", split="val"),
         }
         self.pre_steps = {m: max(1, round((2 if a.tiny else base) * a.scale)) for m, _, base in PRETRAIN}
         self.pretrained = self.work / "checkpoints" / "pretrained"
@@ -141,6 +142,12 @@ class Bench:
     def config(self, model):
         return self.root / "configs" / "bench" / f"{model}.yaml"
 
+    def eval_sets(self, tree):
+        """An eval's own `--set`s: the paper's horizons, whatever trained, and the tree's list."""
+        s = ["--set", f"data.horizons={SCORED}"]
+        split = self.trees[tree]["split"]
+        return s + ([] if split == "val" else ["--set", f"data.val_split={split}"])
+
     def sets(self, tree):
         s = ["--set", f"data.root={self.trees[tree]['dir']}"]
         for kv in self.a.set:
@@ -156,6 +163,25 @@ class Bench:
             self.run(f"gen-data {name}", ["gen-data", "kitti360", "--out", t["dir"],
                                           "--sequences", self.a.sequences, "--frames", self.a.frames,
                                           "--height", 64, "--width", 192, "--seed", t["seed"]])
+
+    def split_list(self, tree):
+        """The split list a tree is scored on; `all` (its train list, then its val list) is written
+        from gen-data's two lists when missing or out of date."""
+        t = self.trees[tree]
+        lists = t["dir"] / "data_2d_semantics" / "train"
+        path = lists / f"2013_05_28_drive_{t['split']}_frames.txt"
+        if t["split"] == "all":
+            text = "".join((lists / f"2013_05_28_drive_{s}_frames.txt").read_text() for s in ("train", "val"))
+            if not path.is_file() or path.read_text() != text:
+                tmp = path.with_suffix(".tmp")
+                tmp.write_text(text)
+                tmp.replace(path)
+        return path
+
+    def is_scored(self, tree, metrics_json, ckpts):
+        """`scored`, and on the tree's whole split list (an eval of another list is stale)."""
+        listed = sum(1 for line in self.split_list(tree).read_text().splitlines() if line.strip())
+        return scored(metrics_json, ckpts, listed)
 
     def ckpt(self, model, step, init=False, seed=0):
         name = f"{model}-init" if init else (model if seed == 0 else f"{model}-seed{seed}")
@@ -292,12 +318,12 @@ class Bench:
             self.score(tree, when, ckpts, self.work / "eval" / tree / when)
 
     def score(self, tree, when, ckpts, out):
-        """`pdcast eval` of ckpts (PDCast's first) on a tree's validation split into out, unless
-        its metrics.json is newer than every checkpoint; returns that metrics.json, parsed."""
+        """`pdcast eval` of ckpts (PDCast's first) on a tree's scored list (`split_list`) into
+        out, unless `is_scored` finds it done; returns that metrics.json, parsed."""
         mj = out / "metrics.json"
-        if not scored(mj, ckpts):
+        if not self.is_scored(tree, mj, ckpts):
             args = ["eval", "--config", self.config("pdcast"), "--out", out, *self.sets(tree),
-                    "--set", f"data.horizons={SCORED}"]  # the paper's horizons, whatever trained
+                    *self.eval_sets(tree)]
             for c in ckpts:
                 args += ["--checkpoint", c]
             if self.a.limit:
@@ -488,8 +514,8 @@ class Bench:
             f"- Data: `pdcast gen-data kitti360` at 64×192, {self.a.sequences} sequences × {self.a.frames} "
             f"frames, seed {t['bench']['seed']} (benchmark tree: train split = the first sequences, "
             f"validation = the last max(1, N/5), never trained on) and seed {t['seed2']['seed']} "
-            f"(second tree, only its validation split used), seed {t['pretrain']['seed']} (pretraining "
-            "tree, only its train split used); default scene statistics.",
+            f"(second tree, trained on by no model, all {self.a.sequences} of its sequences scored), seed "
+            f"{t['pretrain']['seed']} (pretraining tree, only its train split used); default scene statistics.",
             f"- Stage 0, the paper's initialisation (§IV-A): {pre}, on the pretraining tree, "
             "written by tools/pretrained_files.py through tools/convert_weights.py as swin_tiny, codeps, "
             "codeps_decoders, codeps_pose, codeps_depth_head and codeps_panoptic.safetensors "
@@ -583,7 +609,7 @@ class Bench:
         for tree, when, ckpts in self.eval_plan():
             ck = " ".join(f"--checkpoint {w(c)}" for c in ckpts)
             out.append(f"pdcast eval --config {cfg('pdcast')} --set data.root={w(self.trees[tree]['dir'])} "
-                       f"--out eval/{tree}/{when} {ck}")
+                       f"{' '.join(self.eval_sets(tree))} --out eval/{tree}/{when} {ck}")
         return out
 
     def commands_pretrained(self):
@@ -643,9 +669,9 @@ class Bench:
         plt.close(fig)
 
 
-def scored(metrics_json, ckpts):
-    """Whether an eval's metrics.json exists, scored exactly `ckpts` (in that order) and is newer
-    than each of them."""
+def scored(metrics_json, ckpts, listed=None):
+    """Whether an eval's metrics.json exists, scored exactly `ckpts` (in that order), is newer
+    than each of them and, where `listed` is given, read a split list of that many entries."""
     if not (metrics_json.is_file()
             and all(c.is_file() and metrics_json.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
         return False
@@ -653,8 +679,18 @@ def scored(metrics_json, ckpts):
         j = json.loads(metrics_json.read_text())
     except ValueError:  # a cut-off file: score again
         return False
-    listed = [j.get("checkpoint")] + [r.get("checkpoint") for r in j.get("rows", [])]
-    return [str(Path(c).resolve()) for c in listed if c] == [str(Path(c).resolve()) for c in ckpts]
+    if listed is not None and sum(e.get("listed", 0) for e in j.get("entries", [])) != listed:
+        return False
+    return [c.resolve() for c in scored_checkpoints(metrics_json)] == [Path(c).resolve() for c in ckpts]
+
+
+def scored_checkpoints(metrics_json):
+    """The checkpoints an eval's metrics.json scored, PDCast's first ([] when unreadable)."""
+    try:
+        j = json.loads(metrics_json.read_text())
+    except (OSError, ValueError):
+        return []
+    return [Path(c) for c in [j.get("checkpoint")] + [r.get("checkpoint") for r in j.get("rows", [])] if c]
 
 
 def final_name(seed):

@@ -46,9 +46,10 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
                     the forecast alone (the Δ = 0 loss asks it to ignore the past).
 `--variants none` trains nothing and scores the reference rows alone.
 
-Each is scored beside the benchmark's Oracle of the same seed on three validation splits: the
-pretraining tree's (never trained on by any stage: the split to choose a recipe on) and the
-held-out sequences of both benchmark trees (the ones the benchmark reports). `--seed N` runs the
+Each is scored beside the benchmark's Oracle of the same seed on three held-out splits: the
+pretraining tree's validation sequences (never trained on by any stage: the split to choose a
+recipe on) and the held-out sequences the benchmark reports (the benchmark tree's validation
+sequences, all of the second tree's). `--seed N` runs the
 variants with training seed N beside the benchmark's seed-N PDCast and Oracle, into
 WORK/study-seedN. Resumable:
 finished runs and scored runs are skipped, runs not started from the current stage-0 files or
@@ -136,7 +137,8 @@ def main():
     table = {tree: {} for tree in TREES}
     for tree in TREES:  # the benchmark's own PDCast of this seed, as the reference row
         mj = b.work / "eval" / tree / benchmark.final_name(a.seed) / "metrics.json"
-        if tree == "pretrain" or not mj.is_file():  # the benchmark does not score this split
+        # the benchmark does not score the pretraining tree; an eval of it on another list is stale
+        if tree == "pretrain" or not b.is_scored(tree, mj, benchmark.scored_checkpoints(mj)):
             j = b.score(tree, "benchmark config", [reference, oracle], study / "eval" / tree / "benchmark_config")
         else:
             j = json.loads(mj.read_text())
@@ -167,7 +169,7 @@ def earlier(b, study, oracle, candidates, table, seed):
         if not (final.is_file() and b.stamped_current(final.parent, args)):
             continue
         evals = [study / "eval" / tree / v / "metrics.json" for tree in TREES]
-        if all(benchmark.scored(e, [final, oracle]) for e in evals):
+        if all(b.is_scored(tree, e, [final, oracle]) for tree, e in zip(TREES, evals)):
             for tree, e in zip(TREES, evals):
                 table[tree][v] = json.loads(e.read_text())["horizons"]
             kept.append(v)
