@@ -347,6 +347,16 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         "{again}"
     );
     assert_eq!(listed(&second_eval("final-seed2")), all);
+    // an eval made again counts its last making in the timings, not the sum of both
+    let timings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work.join("timings.json")).unwrap()).unwrap();
+    for stage in ["eval seed2 final", "eval seed2 final-seed2", "train pdcast"] {
+        assert_eq!(
+            timings[stage].as_array().unwrap().len(),
+            1,
+            "{stage}: {timings}"
+        );
+    }
     ran_none(
         &again,
         "resumed",

@@ -108,6 +108,10 @@ class Bench:
     # ---- running things -------------------------------------------------------------------
     def run(self, stage, args, log=None):
         cmd = [str(self.bin)] + [str(x) for x in args]
+        # a training run resumed from its checkpoints adds to the stage's time; anything else
+        # (an eval, a run from step 0) makes the stage anew, and its time replaces the old one
+        run_dir = Path(cmd[cmd.index("--run-dir") + 1]) if "--run-dir" in cmd else None
+        anew = run_dir is None or not any(run_dir.glob("step-*.safetensors"))
         print(f"benchmark: {stage}: {' '.join(cmd)}", flush=True)
         t0 = time.time()
         out = open(log, "a") if log else None
@@ -117,15 +121,18 @@ class Bench:
         finally:
             if out:
                 out.close()
-        self.record(stage, time.time() - t0)
+        self.record(stage, time.time() - t0, anew)
         if r.returncode != 0:
             tail = ""
             if log and Path(log).is_file():
                 tail = "\n" + "".join(Path(log).read_text().splitlines(True)[-15:])
             die(f"{stage} failed (exit {r.returncode}): {' '.join(cmd)}{tail}")
 
-    def record(self, stage, seconds):
-        """Adds a stage's wall time (and the commit it ran at) to timings.json."""
+    def record(self, stage, seconds, anew=True):
+        """A stage's wall time (and the commit it ran at) into timings.json: added to its earlier
+        invocations where it resumed them, in their place where it made the stage `anew`."""
+        if anew:
+            self.timings[stage] = []
         self.timings.setdefault(stage, []).append(round(seconds, 2))
         self.timings.setdefault("_commit", {})[stage] = self.commit()
         self.timings_path.write_text(json.dumps(self.timings, indent=1))
@@ -558,7 +565,8 @@ class Bench:
     def timing_lines(self):
         def total(stage):
             return sum(self.timings.get(stage, []))
-        L = ["Wall time of each part (seconds; a resumed stage adds up its invocations):", "",
+        L = ["Wall time of each part (seconds; a resumed training adds up its invocations, a stage made "
+             "again counts its last making):", "",
              "| part | seconds | per step |", "|---|---:|---:|"]
         for name in self.trees:
             L.append(f"| gen-data {name} | {total('gen-data ' + name):.0f} | |")
