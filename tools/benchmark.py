@@ -151,9 +151,7 @@ class Bench:
 
     def eval_sets(self, tree):
         """An eval's own `--set`s: the paper's horizons, whatever trained, and the tree's list."""
-        s = ["--set", f"data.horizons={SCORED}"]
-        split = self.trees[tree]["split"]
-        return s + ([] if split == "val" else ["--set", f"data.val_split={split}"])
+        return ["--set", f"data.horizons={SCORED}", "--set", f"data.val_split={self.trees[tree]['split']}"]
 
     def sets(self, tree):
         s = ["--set", f"data.root={self.trees[tree]['dir']}"]
@@ -170,20 +168,19 @@ class Bench:
             self.run(f"gen-data {name}", ["gen-data", "kitti360", "--out", t["dir"],
                                           "--sequences", self.a.sequences, "--frames", self.a.frames,
                                           "--height", 64, "--width", 192, "--seed", t["seed"]])
+        for name, t in self.trees.items():  # `all`: the train list, then the val list
+            if t["split"] == "all":
+                text = "".join(self.split_list(name, s).read_text() for s in ("train", "val"))
+                path = self.split_list(name)
+                if not path.is_file() or path.read_text() != text:
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_text(text)
+                    tmp.replace(path)
 
-    def split_list(self, tree):
-        """The split list a tree is scored on; `all` (its train list, then its val list) is written
-        from gen-data's two lists when missing or out of date."""
-        t = self.trees[tree]
-        lists = t["dir"] / "data_2d_semantics" / "train"
-        path = lists / f"2013_05_28_drive_{t['split']}_frames.txt"
-        if t["split"] == "all":
-            text = "".join((lists / f"2013_05_28_drive_{s}_frames.txt").read_text() for s in ("train", "val"))
-            if not path.is_file() or path.read_text() != text:
-                tmp = path.with_suffix(".tmp")
-                tmp.write_text(text)
-                tmp.replace(path)
-        return path
+    def split_list(self, tree, split=None):
+        """A tree's split list: `split`, or by default the one it is scored on."""
+        name = split or self.trees[tree]["split"]
+        return self.trees[tree]["dir"] / "data_2d_semantics" / "train" / f"2013_05_28_drive_{name}_frames.txt"
 
     def is_scored(self, tree, metrics_json, ckpts):
         """`scored`, and on the tree's whole split list (an eval of another list is stale)."""
@@ -683,21 +680,22 @@ def scored(metrics_json, ckpts, listed=None):
     if not (metrics_json.is_file()
             and all(c.is_file() and metrics_json.stat().st_mtime > c.stat().st_mtime for c in ckpts)):
         return False
-    try:
-        j = json.loads(metrics_json.read_text())
-    except ValueError:  # a cut-off file: score again
+    j = metrics(metrics_json)
+    if j is None or (listed is not None and sum(e.get("listed", 0) for e in j.get("entries", [])) != listed):
         return False
-    if listed is not None and sum(e.get("listed", 0) for e in j.get("entries", [])) != listed:
-        return False
-    return [c.resolve() for c in scored_checkpoints(metrics_json)] == [Path(c).resolve() for c in ckpts]
+    return [c.resolve() for c in checkpoints_of(j)] == [Path(c).resolve() for c in ckpts]
 
 
-def scored_checkpoints(metrics_json):
-    """The checkpoints an eval's metrics.json scored, PDCast's first ([] when unreadable)."""
+def metrics(metrics_json):
+    """An eval's metrics.json, parsed; None when it is missing or cut off (score again)."""
     try:
-        j = json.loads(metrics_json.read_text())
+        return json.loads(metrics_json.read_text())
     except (OSError, ValueError):
-        return []
+        return None
+
+
+def checkpoints_of(j):
+    """The checkpoints a parsed metrics.json scored, PDCast's first."""
     return [Path(c) for c in [j.get("checkpoint")] + [r.get("checkpoint") for r in j.get("rows", [])] if c]
 
 

@@ -131,6 +131,7 @@ def main():
         if not need.is_file():
             benchmark.die(f"{need}: missing; run `make benchmark` (or tools/benchmark.py with the same "
                           "--work) first")
+    b.gen_data()  # the trees are the benchmark's; this writes the lists they are scored on
     for v in names:  # every variant's keys checked before anything trains
         b.run(f"check {v}", ["check-data", "--config", b.config("pdcast"), *b.sets("bench"), *sets(v)],
               log=study / "check.log")
@@ -138,10 +139,9 @@ def main():
     for tree in TREES:  # the benchmark's own PDCast of this seed, as the reference row
         mj = b.work / "eval" / tree / benchmark.final_name(a.seed) / "metrics.json"
         # the benchmark does not score the pretraining tree; an eval of it on another list is stale
-        if tree == "pretrain" or not b.is_scored(tree, mj, benchmark.scored_checkpoints(mj)):
+        j = benchmark.metrics(mj)
+        if tree == "pretrain" or j is None or not b.is_scored(tree, mj, benchmark.checkpoints_of(j)):
             j = b.score(tree, "benchmark config", [reference, oracle], study / "eval" / tree / "benchmark_config")
-        else:
-            j = json.loads(mj.read_text())
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
     done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table, a.seed)
