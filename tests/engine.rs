@@ -105,6 +105,7 @@ impl Task for Regress {
             losses: Losses {
                 total,
                 terms: vec![("loss_mse".into(), mse), ("loss_l1".into(), l1)],
+                forecast: None,
             },
             pictures: vec![],
         })

@@ -43,7 +43,11 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
                     learn motion in this budget), F_t within about 2 % at the start;
 - current_encoder_gate  `forecast.current_frame: encoder` with `copy_gate`: Δ = 0 read from frame
                     t's own encoder features, so that the spatio-temporal module is trained by
-                    the forecast alone (the Δ = 0 loss asks it to ignore the past).
+                    the forecast alone (the Δ = 0 loss asks it to ignore the past);
+- forecast_only     `forecast.reading_grad: 0`: the forecast terms (Δ > 0) train the forecaster
+                    (and PoseNet) alone; the encoder, spatio-temporal module, adapter and
+                    decoders learn from the reading of frame t only;
+- forecast_half     `forecast.reading_grad: 0.5`: half of the forecast terms' gradient for those.
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three held-out splits: the
@@ -97,6 +101,8 @@ VARIANTS = {
     "read_past_share": ["data.horizons=[-2,-1,0,1]", "loss.horizon_weights=[0.25,0.25,0.5,1]"],
     "temporal_gate": ["model.temporal.init=copy_gate"],
     "current_encoder_gate": ["model.forecast.current_frame=encoder", "model.temporal.init=copy_gate"],
+    "forecast_only": ["model.forecast.reading_grad=0"],
+    "forecast_half": ["model.forecast.reading_grad=0.5"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

@@ -89,6 +89,8 @@ pub struct Losses {
     pub total: Tensor,
     /// e.g. `loss_photo`, `loss_smooth`, `loss_sem`, `loss_center`, `loss_offset`
     pub terms: Vec<(String, Tensor)>,
+    /// the part of `total` from the forecasts (Δ > 0), where the task has any
+    pub forecast: Option<Tensor>,
 }
 
 /// A named balance of the loss terms (`loss.preset`). The paper gives λ_center = 10 and

@@ -120,6 +120,12 @@ impl ModelConfig {
         if f.depth < 1 {
             bail!("key `model.forecast.depth`: must be at least 1");
         }
+        if !(0.0..=1.0).contains(&f.reading_grad) {
+            bail!(
+                "key `model.forecast.reading_grad`: a share in [0, 1], got {}",
+                f.reading_grad
+            );
+        }
         if self.temporal.depth < 1 {
             bail!("key `model.temporal.depth`: must be at least 1");
         }

@@ -111,6 +111,11 @@ impl Forecaster for DepthPsPlus {
         (c.min_depth, c.max_depth)
     }
 
+    /// both branches are built from the one `model.forecast` section
+    fn forecast_reading_grad(&self) -> f64 {
+        self.depth.reading_grad()
+    }
+
     /// Both branches' encoders: the depth branch's four maps, then the panoptic branch's.
     ///
     /// # Shapes

@@ -35,6 +35,13 @@ pub struct ForecastConfig {
     /// features, as CoDEPS(+)'s Δ = 0 is its last frame's; the spatio-temporal module then
     /// feeds the forecasts alone, and the loss of Δ = 0 no longer asks it to ignore the past
     pub current_frame: CurrentFrame,
+    /// the share in [0, 1] of the forecast terms' gradient (Δ > 0) that reaches the parts that
+    /// also read frame t: the encoder and the spatio-temporal module through F_t (scaled here,
+    /// at the forecaster's input) and the weights of the adapter and the decoders (the trainer
+    /// takes the rest of theirs off, [`crate::train::Task::forecast_reading_grad`]). 1 (default):
+    /// the paper's end-to-end training; 0: the forecasts train the forecaster (and PoseNet, via
+    /// the photometric term) alone. The forward pass does not depend on it.
+    pub reading_grad: f64,
 }
 
 /// `model.forecast.current_frame`.
@@ -63,6 +70,7 @@ impl Default for ForecastConfig {
             num_heads: vec![3, 6, 12, 24],
             init: ForecastInit::Default,
             current_frame: CurrentFrame::Temporal,
+            reading_grad: 1.0,
         }
     }
 }
@@ -106,6 +114,7 @@ impl ForecastScale {
 #[derive(Debug)]
 pub struct ForecastModule {
     scales: Vec<ForecastScale>,
+    reading_grad: f64,
 }
 
 impl ForecastModule {
@@ -122,7 +131,15 @@ impl ForecastModule {
                 )
             })
             .collect();
-        Self { scales }
+        Self {
+            scales,
+            reading_grad: cfg.reading_grad,
+        }
+    }
+
+    /// `model.forecast.reading_grad`
+    pub fn reading_grad(&self) -> f64 {
+        self.reading_grad
     }
 
     /// Features of every horizon Δ ≥ 0 in `horizons` (any order; Δ = 0 is `f_t`; a Δ < 0 is left
@@ -141,7 +158,21 @@ impl ForecastModule {
         if horizons.contains(&0) {
             out.insert(0, f_t.iter().map(|t| t.shallow_clone()).collect());
         }
-        let skips: Vec<(Tensor, i64, i64)> = f_t.iter().map(nchw_to_tokens).collect();
+        // the forecasts' gradient into F_t scaled by `reading_grad` (values unchanged)
+        let a = self.reading_grad;
+        let scaled = |t: &Tensor| {
+            if a >= 1.0 {
+                t.shallow_clone()
+            } else if a <= 0.0 {
+                t.detach()
+            } else {
+                t * a + t.detach() * (1.0 - a)
+            }
+        };
+        let skips: Vec<(Tensor, i64, i64)> = f_t
+            .iter()
+            .map(|t| nchw_to_tokens(&scaled(t)))
+            .collect();
         let mut prev: Vec<Tensor> = skips.iter().map(|s| s.0.shallow_clone()).collect();
         for k in 1..=max {
             prev = self
@@ -178,6 +209,7 @@ mod tests {
             num_heads: vec![3, 6],
             init,
             current_frame: CurrentFrame::Temporal,
+            reading_grad: 1.0,
         };
         let m = ForecastModule::new(vs.root(), &[8, 16], &cfg);
         let f = vec![

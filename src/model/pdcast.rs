@@ -41,6 +41,10 @@ impl Forecaster for Pdcast {
         self.decoders.depth_range()
     }
 
+    fn forecast_reading_grad(&self) -> f64 {
+        self.trunk.reading_grad()
+    }
+
     /// # Shapes
     /// `frames`: `[N, 3, H, W]` in [0, 1] -> Swin-T maps `[N, C_s, H/s, W/s]`, s = 4..32
     fn encode_frames(&self, frames: &Tensor, train: bool) -> Vec<Tensor> {

@@ -80,6 +80,13 @@ impl SwinForecaster {
         self.adapter.out_channels()
     }
 
+    /// `model.forecast.reading_grad` (1 in the single-frame configuration).
+    pub fn reading_grad(&self) -> f64 {
+        self.forecasting
+            .as_ref()
+            .map_or(1.0, |f| f.forecast.reading_grad())
+    }
+
     /// k past frames it reads (1 in the single-frame configuration).
     pub fn past_frames(&self) -> i64 {
         self.forecasting.as_ref().map_or(1, |f| f.past)

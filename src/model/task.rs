@@ -97,6 +97,26 @@ pub trait Forecaster {
     fn input(&self) -> FrameInput {
         FrameInput::Past
     }
+    /// `model.forecast.reading_grad` of a model with PDCast's forecaster: the share of the
+    /// forecast terms' gradient that the parts reading frame t keep (1: all of it, the default)
+    fn forecast_reading_grad(&self) -> f64 {
+        1.0
+    }
+}
+
+/// The weights that decode frame t as well as the forecasts — the adapter and the decoders,
+/// `adapter` / `depth_head` / `semantic_head` / `instance_head` anywhere in the name, under any
+/// branch prefix — whose share of the forecast terms' gradient `model.forecast.reading_grad`
+/// sets. (The encoder's and the spatio-temporal module's share is set at the forecaster's input.)
+pub fn reading_weights(vs: &nn::VarStore) -> Vec<Tensor> {
+    const READERS: [&str; 4] = ["adapter", "depth_head", "semantic_head", "instance_head"];
+    let mut named: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .filter(|(k, _)| k.split('.').any(|seg| READERS.contains(&seg)))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named.into_iter().map(|(_, t)| t).collect()
 }
 
 /// The `frames` argument of `model.forward_t(frames, horizons, ..)` for `batch`: the past frames,
@@ -184,6 +204,8 @@ pub struct ForecastTask {
     pub horizons: Vec<i64>,
     pub labels: LabelSet,
     pub pose_input: PoseInput,
+    /// [`reading_weights`] when `model.forecast.reading_grad` < 1, else empty
+    pub reading_weights: Vec<Tensor>,
     /// the optimiser step being taken (0-based; [`ForecastTask::set_step`]), which picks the
     /// loss weights ([`crate::loss::LossConfig::weights_at`])
     step: AtomicU64,
@@ -251,7 +273,12 @@ impl ForecastTask {
                 );
             }
         }
+        let reading_weights = match model.forecast_reading_grad() < 1.0 {
+            true => reading_weights(&vs),
+            false => vec![],
+        };
         Ok(Self {
+            reading_weights,
             vs,
             model,
             pose,
@@ -479,7 +506,7 @@ impl ForecastTask {
             Acc::default(),
             Acc::default(),
         );
-        let mut total = Acc::default();
+        let (mut total, mut forecast) = (Acc::default(), Acc::default());
         for (k, t) in batch.targets.iter().enumerate() {
             let o = &out[&t.horizon];
             let hw = self.horizon_weight(t.horizon);
@@ -512,7 +539,11 @@ impl ForecastTask {
                 tot = &tot + &ld * w.supervised_depth;
                 dep.add(&ld * hw);
             }
-            total.add(tot * hw + pan * pw);
+            let this = tot * hw + pan * pw;
+            if t.horizon > 0 {
+                forecast.add(this.shallow_clone());
+            }
+            total.add(this);
         }
         let mut terms = vec![
             ("loss_photo".to_string(), photo.get(dev)),
@@ -525,6 +556,7 @@ impl ForecastTask {
             terms.push(("loss_depth".to_string(), dep.get(dev)));
         }
         Ok(Losses {
+            forecast: forecast.0,
             total: total.get(dev),
             terms,
         })

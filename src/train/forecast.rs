@@ -43,6 +43,11 @@ impl Task for ForecastTask {
         &self.vs
     }
 
+    fn forecast_reading_grad(&self) -> Option<(f64, &[tch::Tensor])> {
+        let share = self.model.forecast_reading_grad();
+        (share < 1.0).then_some((share, self.reading_weights.as_slice()))
+    }
+
     fn begin_step(&self, step: u64) {
         self.set_step(step);
     }

@@ -8,4 +8,4 @@ pub mod optim;
 pub mod schedule;
 pub mod trainer;
 
-pub use trainer::{train, Losses, StepOutput, Task, TrainOptions};
+pub use trainer::{backward, train, Losses, StepOutput, Task, TrainOptions};

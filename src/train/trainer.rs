@@ -49,6 +49,12 @@ pub trait Task {
     /// Called before each optimiser step with its 0-based index (a loss schedule such as
     /// `loss.depth_first_steps` reads it); nothing by default.
     fn begin_step(&self, _step: u64) {}
+    /// The weights that keep only a share of the forecast terms' gradient
+    /// ([`crate::loss::Losses::forecast`]), with that share; none by default
+    /// (`model.forecast.reading_grad`).
+    fn forecast_reading_grad(&self) -> Option<(f64, &[Tensor])> {
+        None
+    }
     /// Validation scalars (name, value), e.g. `pdcq` (higher is better); none by default.
     fn validate(&self, _cfg: &Config) -> Result<Vec<(String, f64)>> {
         Ok(vec![])
@@ -209,7 +215,7 @@ where
             } else {
                 &out.losses.total / n as f64
             };
-            scaled.f_backward().context("backward")?;
+            backward(task, &scaled, &out.losses, n)?;
         }
         totals.push(total);
         for (i, (name, term)) in out.losses.terms.iter().enumerate() {
@@ -227,6 +233,50 @@ where
         totals.iter().sum::<f64>() / n as f64
     };
     Ok(acc)
+}
+
+/// `scaled.backward()` (`scaled` = the losses' total / `n` micro-batches), where the task's
+/// reading weights keep only their share of the forecast terms' gradient
+/// ([`Task::forecast_reading_grad`]): the rest is computed first and subtracted after.
+pub fn backward<T: Task>(task: &T, scaled: &Tensor, losses: &Losses, n: u64) -> Result<()> {
+    let off = forecast_share_off(task, losses, n)?;
+    scaled.f_backward().context("backward")?;
+    if let Some((weights, grads)) = off {
+        tch::no_grad(|| {
+            for (w, g) in weights.iter().zip(&grads) {
+                if g.defined() {
+                    let _ = w.grad().g_sub_(g);
+                }
+            }
+        });
+    }
+    Ok(())
+}
+
+/// The part of the forecast terms' gradient that the task's reading weights do not keep,
+/// `(1 − share) · ∂forecast/∂w / n`, computed before the backward frees the graph (the
+/// trainer subtracts it after): the weights and their gradients (undefined where unused).
+fn forecast_share_off<T: Task>(
+    task: &T,
+    losses: &Losses,
+    n: u64,
+) -> Result<Option<(Vec<Tensor>, Vec<Tensor>)>> {
+    let (Some((share, weights)), Some(forecast)) = (task.forecast_reading_grad(), &losses.forecast)
+    else {
+        return Ok(None);
+    };
+    let weights: Vec<Tensor> = weights
+        .iter()
+        .filter(|w| w.requires_grad())
+        .map(|w| w.shallow_clone())
+        .collect();
+    if share >= 1.0 || weights.is_empty() || !forecast.requires_grad() {
+        return Ok(None);
+    }
+    let root = forecast * ((1.0 - share) / n as f64);
+    let grads = Tensor::f_run_backward(&[root], &weights, true, false)
+        .context("backward of the forecast terms (model.forecast.reading_grad)")?;
+    Ok(Some((weights, grads)))
 }
 
 /// The state to start from: fresh, or restored (weights, moments, position) from a checkpoint.

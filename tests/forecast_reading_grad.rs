@@ -1,0 +1,140 @@
+//! `model.forecast.reading_grad` (docs/config.md): the share of the forecast terms' gradient
+//! (Δ > 0) that reaches the parts that also read frame t. The reference is autograd itself on a
+//! model with the default share 1: the gradients of the reading terms alone (Δ = 0) and of the
+//! whole loss. With share a, the trainer's backward must give the encoder, the spatio-temporal
+//! module, the adapter and the decoders `g_read + a · (g_all − g_read)`, and the forecaster and
+//! PoseNet `g_all`, for PDCast and for [Depth + PS](+) (whose two branches have their own names);
+//! and the outputs must not depend on it.
+mod common;
+use pdcast::config::Config;
+use pdcast::data::batch::{collate, Batch};
+use pdcast::data::loader::{Loader, LoaderState};
+use pdcast::data::pipeline::{build_shared, loader_options, Role};
+use pdcast::model::task::ForecastTask;
+use pdcast::run::build_task;
+use std::collections::BTreeMap;
+use tch::Tensor;
+
+fn task(model: &str, share: f64) -> (Config, ForecastTask) {
+    let sets = [
+        format!("data.root={}", common::smoke_data().display()),
+        "data.horizons=[0,1]".to_string(),
+        "model.encoder.drop_path_rate=0".to_string(),
+        format!("model.forecast.reading_grad={share}"),
+    ];
+    let cfg = Config::load(&common::repo(&format!("configs/{model}.yaml")), &sets).unwrap();
+    tch::manual_seed(3);
+    let task = build_task(&cfg).unwrap();
+    (cfg, task)
+}
+
+fn batch(cfg: &Config) -> Batch {
+    let ds = build_shared(&cfg.data, Role::Train).unwrap();
+    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
+    let samples = loader.epoch(LoaderState::default()).next().unwrap().unwrap();
+    collate(&samples, tch::Device::Cpu).unwrap()
+}
+
+/// Trainable variables by name.
+fn trainable(t: &ForecastTask) -> BTreeMap<String, Tensor> {
+    t.vs.variables()
+        .into_iter()
+        .filter(|(_, v)| v.requires_grad())
+        .collect()
+}
+
+/// Gradients of `loss` for every trainable variable (zeros where unused).
+fn grads_of(loss: &Tensor, vars: &BTreeMap<String, Tensor>) -> BTreeMap<String, Tensor> {
+    let list: Vec<&Tensor> = vars.values().collect();
+    let g = Tensor::run_backward(&[loss], &list, true, false);
+    vars.iter()
+        .zip(g)
+        .map(|((k, v), g)| {
+            let g = if g.defined() { g } else { v.zeros_like() };
+            (k.clone(), g)
+        })
+        .collect()
+}
+
+fn part(name: &str) -> &'static str {
+    let segs: Vec<&str> = name.split('.').collect();
+    if segs.iter().any(|s| ["forecast", "pose"].contains(s)) {
+        "forecaster or PoseNet"
+    } else {
+        "reading"
+    }
+}
+
+#[test]
+fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
+    for model in ["smoke", "depth_ps_plus_smoke"] {
+        let (cfg, full) = task(model, 1.0);
+        let b = batch(&cfg);
+        tch::manual_seed(9);
+        let (losses, out_full) = full.losses(&b, true).unwrap();
+        let forecast = losses.forecast.as_ref().expect("a forecast part at Δ = 1");
+        let vars = trainable(&full);
+        let g_all = grads_of(&losses.total, &vars);
+        let g_read = grads_of(&(&losses.total - forecast), &vars);
+        for share in [0.0, 0.5] {
+            let (_, mut shared) = task(model, share);
+            shared.vs.copy(&full.vs).unwrap();
+            tch::manual_seed(9);
+            let (l, out) = shared.losses(&b, true).unwrap();
+            // the forward pass does not depend on the share
+            let d = (&l.total - &losses.total).abs().double_value(&[]);
+            assert!(d <= 1e-5 * losses.total.abs().double_value(&[]), "{model}: loss {d}");
+            let d = (&out[&1].semantic - &out_full[&1].semantic).abs().max();
+            assert!(d.double_value(&[]) <= 1e-5, "{model}: Δ = 1 outputs differ");
+            for v in trainable(&shared).values() {
+                let g = v.grad();
+                if g.defined() {
+                    let _ = g.zero_();
+                }
+            }
+            pdcast::train::backward(&shared, &l.total, &l, 1).unwrap();
+            let (mut reading, mut moved) = (0, 0.0f64);
+            for (name, v) in trainable(&shared) {
+                let want = match part(&name) {
+                    "reading" => &g_read[&name] + (&g_all[&name] - &g_read[&name]) * share,
+                    _ => g_all[&name].shallow_clone(),
+                };
+                let got = v.grad();
+                let got = if got.defined() { got } else { v.zeros_like() };
+                let scale = want.abs().max().double_value(&[]).max(1e-8);
+                let err = (&got - &want).abs().max().double_value(&[]);
+                assert!(
+                    err <= 1e-4 * scale + 1e-7,
+                    "{model} share {share}: {name} ({}) off by {err:.3e} of {scale:.3e}",
+                    part(&name)
+                );
+                if part(&name) == "reading" {
+                    reading += 1;
+                    let gap = (&g_all[&name] - &g_read[&name]).abs().max().double_value(&[]);
+                    moved = moved.max(gap / scale);
+                }
+            }
+            // the forecast terms do reach the reading parts under the default share, so the
+            // comparison above tells the shares apart
+            assert!(reading > 50, "{model}: {reading} reading variables");
+            assert!(moved > 0.1, "{model}: the forecast gradient is {moved} of the reading one");
+            println!("{model} share {share}: {reading} reading variables checked");
+        }
+    }
+}
+
+#[test]
+fn a_share_outside_zero_to_one_is_refused() {
+    let out = common::pdcast(&[
+        "check-data",
+        "--config",
+        common::repo("configs/smoke.yaml").to_str().unwrap(),
+        "--set",
+        &format!("data.root={}", common::smoke_data().display()),
+        "--set",
+        "model.forecast.reading_grad=1.5",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("model.forecast.reading_grad"), "{err}");
+}
