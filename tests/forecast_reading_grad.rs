@@ -20,6 +20,7 @@ fn task(model: &str, share: f64) -> (Config, ForecastTask) {
         format!("data.root={}", common::smoke_data().display()),
         "data.horizons=[0,1]".to_string(),
         "model.encoder.drop_path_rate=0".to_string(),
+        "data.batch_size=1".to_string(),
         format!("model.forecast.reading_grad={share}"),
     ];
     let cfg = Config::load(&common::repo(&format!("configs/{model}.yaml")), &sets).unwrap();
@@ -65,60 +66,82 @@ fn part(name: &str) -> &'static str {
     }
 }
 
+/// What share `a` must give a variable, from the share-1 model's split of the loss.
+fn expected(name: &str, share: f64, all: &Tensor, read: &Tensor) -> Tensor {
+    match part(name) {
+        "reading" => read + (all - read) * share,
+        _ => all.shallow_clone(),
+    }
+}
+
 #[test]
 fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
     for model in ["smoke", "depth_ps_plus_smoke"] {
         let (cfg, full) = task(model, 1.0);
         let b = batch(&cfg);
-        tch::manual_seed(9);
-        let (losses, out_full) = full.losses(&b, true).unwrap();
-        let forecast = losses.forecast.as_ref().expect("a forecast part at Δ = 1");
-        let vars = trainable(&full);
-        let g_all = grads_of(&losses.total, &vars);
-        let g_read = grads_of(&(&losses.total - forecast), &vars);
-        for share in [0.0, 0.5] {
-            let (_, mut shared) = task(model, share);
-            shared.vs.copy(&full.vs).unwrap();
+        let shared: Vec<(f64, ForecastTask)> = [0.0, 0.5]
+            .into_iter()
+            .map(|a| {
+                let (_, mut t) = task(model, a);
+                t.vs.copy(&full.vs).unwrap();
+                (a, t)
+            })
+            .collect();
+        // eval-mode BatchNorm: the horizons' rows are decoded independently, so every weight's
+        // gradient splits exactly into the reading terms' and the forecast terms'. In train mode
+        // the decoders' batch statistics couple the rows, a path into the encoder that the share
+        // does not cut (docs/config.md); there the decoders', the forecaster's and PoseNet's
+        // gradients are still exact.
+        for train in [false, true] {
             tch::manual_seed(9);
-            let (l, out) = shared.losses(&b, true).unwrap();
-            // the forward pass does not depend on the share
-            let d = (&l.total - &losses.total).abs().double_value(&[]);
-            assert!(d <= 1e-5 * losses.total.abs().double_value(&[]), "{model}: loss {d}");
-            let d = (&out[&1].semantic - &out_full[&1].semantic).abs().max();
-            assert!(d.double_value(&[]) <= 1e-5, "{model}: Δ = 1 outputs differ");
-            for v in trainable(&shared).values() {
-                let g = v.grad();
-                if g.defined() {
-                    let _ = g.zero_();
+            let (losses, out_full) = full.losses(&b, train).unwrap();
+            let forecast = losses.forecast.as_ref().expect("a forecast part at Δ = 1");
+            let vars = trainable(&full);
+            let g_all = grads_of(&losses.total, &vars);
+            let g_read = grads_of(&(&losses.total - forecast), &vars);
+            for (share, t) in &shared {
+                tch::manual_seed(9);
+                let (l, out) = t.losses(&b, train).unwrap();
+                // the forward pass does not depend on the share
+                let d = (&l.total - &losses.total).abs().double_value(&[]);
+                assert!(d <= 1e-5 * losses.total.abs().double_value(&[]), "{model}: loss {d}");
+                let d = (&out[&1].semantic - &out_full[&1].semantic).abs().max();
+                assert!(d.double_value(&[]) <= 1e-5, "{model}: Δ = 1 outputs differ");
+                for v in trainable(t).values() {
+                    let mut g = v.grad();
+                    if g.defined() {
+                        let _ = g.zero_();
+                    }
                 }
-            }
-            pdcast::train::backward(&shared, &l.total, &l, 1).unwrap();
-            let (mut reading, mut moved) = (0, 0.0f64);
-            for (name, v) in trainable(&shared) {
-                let want = match part(&name) {
-                    "reading" => &g_read[&name] + (&g_all[&name] - &g_read[&name]) * share,
-                    _ => g_all[&name].shallow_clone(),
-                };
-                let got = v.grad();
-                let got = if got.defined() { got } else { v.zeros_like() };
-                let scale = want.abs().max().double_value(&[]).max(1e-8);
-                let err = (&got - &want).abs().max().double_value(&[]);
-                assert!(
-                    err <= 1e-4 * scale + 1e-7,
-                    "{model} share {share}: {name} ({}) off by {err:.3e} of {scale:.3e}",
-                    part(&name)
-                );
-                if part(&name) == "reading" {
-                    reading += 1;
-                    let gap = (&g_all[&name] - &g_read[&name]).abs().max().double_value(&[]);
-                    moved = moved.max(gap / scale);
+                pdcast::train::backward(t, &l.total, &l, 1).unwrap();
+                let (mut checked, mut moved) = (0, 0.0f64);
+                for (name, v) in trainable(t) {
+                    let coupled = train && ["encoder", "temporal"].iter().any(|p| name.contains(p));
+                    if coupled {
+                        continue;
+                    }
+                    let want = expected(&name, *share, &g_all[&name], &g_read[&name]);
+                    let got = v.grad();
+                    let got = if got.defined() { got } else { v.zeros_like() };
+                    let scale = want.abs().max().double_value(&[]).max(1e-8);
+                    let err = (&got - &want).abs().max().double_value(&[]);
+                    assert!(
+                        err <= 1e-4 * scale + 1e-7,
+                        "{model} share {share} train {train}: {name} ({}) off by {err:.3e} of {scale:.3e}",
+                        part(&name)
+                    );
+                    if part(&name) == "reading" {
+                        checked += 1;
+                        let gap = (&g_all[&name] - &g_read[&name]).abs().max().double_value(&[]);
+                        moved = moved.max(gap / scale);
+                    }
                 }
+                // the forecast terms do reach the reading parts under the default share, so the
+                // comparison above tells the shares apart
+                assert!(checked > 50, "{model}: {checked} reading variables");
+                assert!(moved > 0.1, "{model}: the forecast gradient is {moved} of the reading one");
+                println!("{model} share {share} train {train}: {checked} reading variables checked");
             }
-            // the forecast terms do reach the reading parts under the default share, so the
-            // comparison above tells the shares apart
-            assert!(reading > 50, "{model}: {reading} reading variables");
-            assert!(moved > 0.1, "{model}: the forecast gradient is {moved} of the reading one");
-            println!("{model} share {share}: {reading} reading variables checked");
         }
     }
 }

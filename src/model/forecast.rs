@@ -40,7 +40,9 @@ pub struct ForecastConfig {
     /// at the forecaster's input) and the weights of the adapter and the decoders (the trainer
     /// takes the rest of theirs off, [`crate::train::Task::forecast_reading_grad`]). 1 (default):
     /// the paper's end-to-end training; 0: the forecasts train the forecaster (and PoseNet, via
-    /// the photometric term) alone. The forward pass does not depend on it.
+    /// the photometric term) alone, but for the decoders' train-mode BatchNorm, whose batch
+    /// statistics over the stacked horizons carry each horizon's loss into the other rows (a
+    /// path not cut). The forward pass does not depend on it.
     pub reading_grad: f64,
 }
 
