@@ -3,8 +3,11 @@
 //! model with the default share 1: the gradients of the reading terms alone (Δ = 0) and of the
 //! whole loss. With share a, the trainer's backward must give the encoder, the spatio-temporal
 //! module, the adapter and the decoders `g_read + a · (g_all − g_read)`, and the forecaster and
-//! PoseNet `g_all`, for PDCast and for [Depth + PS](+) (whose two branches have their own names);
-//! and the outputs must not depend on it.
+//! PoseNet `g_all`, for PDCast and for [Depth + PS](+) (whose two branches have their own names),
+//! at shares 1, 0 and 0.5; and the outputs must not depend on it. Exactly so with eval-mode
+//! BatchNorm; in train mode the decoders' batch statistics over the stacked horizons carry the
+//! forecast terms into the encoder's side by a path the share does not cut, so there the adapter,
+//! decoders, forecaster and PoseNet are checked.
 mod common;
 use pdcast::config::Config;
 use pdcast::data::batch::{collate, Batch};
@@ -32,7 +35,11 @@ fn task(model: &str, share: f64) -> (Config, ForecastTask) {
 fn batch(cfg: &Config) -> Batch {
     let ds = build_shared(&cfg.data, Role::Train).unwrap();
     let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
-    let samples = loader.epoch(LoaderState::default()).next().unwrap().unwrap();
+    let samples = loader
+        .epoch(LoaderState::default())
+        .next()
+        .unwrap()
+        .unwrap();
     collate(&samples, tch::Device::Cpu).unwrap()
 }
 
@@ -79,7 +86,7 @@ fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
     for model in ["smoke", "depth_ps_plus_smoke"] {
         let (cfg, full) = task(model, 1.0);
         let b = batch(&cfg);
-        let shared: Vec<(f64, ForecastTask)> = [0.0, 0.5]
+        let shared: Vec<(f64, ForecastTask)> = [1.0, 0.0, 0.5]
             .into_iter()
             .map(|a| {
                 let (_, mut t) = task(model, a);
@@ -104,7 +111,10 @@ fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
                 let (l, out) = t.losses(&b, train).unwrap();
                 // the forward pass does not depend on the share
                 let d = (&l.total - &losses.total).abs().double_value(&[]);
-                assert!(d <= 1e-5 * losses.total.abs().double_value(&[]), "{model}: loss {d}");
+                assert!(
+                    d <= 1e-5 * losses.total.abs().double_value(&[]),
+                    "{model}: loss {d}"
+                );
                 let d = (&out[&1].semantic - &out_full[&1].semantic).abs().max();
                 assert!(d.double_value(&[]) <= 1e-5, "{model}: Δ = 1 outputs differ");
                 for v in trainable(t).values() {
@@ -114,8 +124,13 @@ fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
                     }
                 }
                 pdcast::train::backward(t, &l.total, &l, 1).unwrap();
-                let (mut checked, mut moved) = (0, 0.0f64);
+                // per variable: err / (the scale of the gradients subtracted), where exact; over
+                // the reading variables together: |got − want|² and |g_all − g_read|²
+                let (mut checked, mut worst) = (0, 0.0f64);
+                let (mut err2, mut gap2, mut read2) = (0.0f64, 0.0f64, 0.0f64);
                 for (name, v) in trainable(t) {
+                    let reading = part(&name) == "reading";
+                    // train mode: the decoders' batch statistics reach the encoder's side
                     let coupled = train && ["encoder", "temporal"].iter().any(|p| name.contains(p));
                     if coupled {
                         continue;
@@ -123,24 +138,52 @@ fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
                     let want = expected(&name, *share, &g_all[&name], &g_read[&name]);
                     let got = v.grad();
                     let got = if got.defined() { got } else { v.zeros_like() };
-                    let scale = want.abs().max().double_value(&[]).max(1e-8);
+                    let sq = |x: &Tensor| x.square().sum(tch::Kind::Double).double_value(&[]);
+                    let gap = &g_all[&name] - &g_read[&name];
+                    if reading {
+                        checked += 1;
+                        err2 += sq(&(&got - &want));
+                        gap2 += sq(&gap);
+                        read2 += sq(&g_read[&name]);
+                    }
+                    // train mode: a few weights' gradients are sums that cancel to a small part of
+                    // their terms (BatchNorm over the stacked rows), so the share's subtraction, a
+                    // different order of the same sums, moves them by up to 2 % of their own
+                    // size; they are judged together below
+                    if reading && train {
+                        continue;
+                    }
+                    let scale = [&want, &g_all[&name], &g_read[&name]]
+                        .iter()
+                        .map(|g| g.abs().max().double_value(&[]))
+                        .fold(1e-8, f64::max);
                     let err = (&got - &want).abs().max().double_value(&[]);
+                    worst = worst.max(err / scale);
                     assert!(
-                        err <= 1e-4 * scale + 1e-7,
+                        err <= 1e-4 * scale + 1e-9,
                         "{model} share {share} train {train}: {name} ({}) off by {err:.3e} of {scale:.3e}",
                         part(&name)
                     );
-                    if part(&name) == "reading" {
-                        checked += 1;
-                        let gap = (&g_all[&name] - &g_read[&name]).abs().max().double_value(&[]);
-                        moved = moved.max(gap / scale);
-                    }
                 }
-                // the forecast terms do reach the reading parts under the default share, so the
-                // comparison above tells the shares apart
+                // the forecast terms reach the reading variables at a size comparable to the
+                // reading terms (so the shares are told apart), and the share's part of them
+                // comes out within 1e-4 of its size (measured: under 1e-6)
+                let (rel, moved) = ((err2 / gap2).sqrt(), (gap2 / read2).sqrt());
                 assert!(checked > 50, "{model}: {checked} reading variables");
-                assert!(moved > 0.1, "{model}: the forecast gradient is {moved} of the reading one");
-                println!("{model} share {share} train {train}: {checked} reading variables checked");
+                assert!(
+                    moved > 0.1,
+                    "{model}: the forecast gradient is {moved} of the reading one"
+                );
+                let removed = 1.0 - share;
+                assert!(
+                    rel <= 1e-4 * removed + 1e-6,
+                    "{model} share {share} train {train}: reading gradients off by {rel:.2e} of the forecast part"
+                );
+                println!(
+                    "{model} share {share} train {train}: {checked} reading variables, off by \
+                     {rel:.2e} of the forecast part (|forecast| / |reading| = {moved:.2}); worst \
+                     exact-checked variable {worst:.2e}"
+                );
             }
         }
     }

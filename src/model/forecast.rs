@@ -171,10 +171,8 @@ impl ForecastModule {
                 t * a + t.detach() * (1.0 - a)
             }
         };
-        let skips: Vec<(Tensor, i64, i64)> = f_t
-            .iter()
-            .map(|t| nchw_to_tokens(&scaled(t)))
-            .collect();
+        let skips: Vec<(Tensor, i64, i64)> =
+            f_t.iter().map(|t| nchw_to_tokens(&scaled(t))).collect();
         let mut prev: Vec<Tensor> = skips.iter().map(|s| s.0.shallow_clone()).collect();
         for k in 1..=max {
             prev = self
