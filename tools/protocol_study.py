@@ -47,7 +47,9 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
 - forecast_only     `forecast.reading_grad: 0`: the forecast terms (Δ > 0) train the forecaster
                     (and PoseNet) alone; the encoder, spatio-temporal module, adapter and
                     decoders learn from the reading of frame t only;
-- forecast_half     `forecast.reading_grad: 0.5`: half of the forecast terms' gradient for those.
+- forecast_half     `forecast.reading_grad: 0.5`: half of the forecast terms' gradient for those;
+- forecast_paper_width  the paper's forecaster width: embed 96, heads 3 / 6 / 12 / 24 (the
+                    benchmark's: 24, 1 / 2 / 4 / 8, as its narrow encoder).
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three held-out splits: the
@@ -103,6 +105,7 @@ VARIANTS = {
     "current_encoder_gate": ["model.forecast.current_frame=encoder", "model.temporal.init=copy_gate"],
     "forecast_only": ["model.forecast.reading_grad=0"],
     "forecast_half": ["model.forecast.reading_grad=0.5"],
+    "forecast_paper_width": ["model.forecast.embed_dim=96", "model.forecast.num_heads=[3,6,12,24]"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",
