@@ -89,7 +89,8 @@ pub struct Losses {
     pub total: Tensor,
     /// e.g. `loss_photo`, `loss_smooth`, `loss_sem`, `loss_center`, `loss_offset`
     pub terms: Vec<(String, Tensor)>,
-    /// the part of `total` from the forecasts (Δ > 0), where the task has any
+    /// the part of `total` from the horizons Δ > 0 (the forecasts of a model that reads past
+    /// frames), where the batch has any
     pub forecast: Option<Tensor>,
 }
 
