@@ -49,7 +49,10 @@ and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-
                     decoders learn from the reading of frame t only;
 - forecast_half     `forecast.reading_grad: 0.5`: half of the forecast terms' gradient for those;
 - forecast_paper_width  the paper's forecaster width: embed 96, heads 3 / 6 / 12 / 24 (the
-                    benchmark's: 24, 1 / 2 / 4 / 8, as its narrow encoder).
+                    benchmark's: 24, 1 / 2 / 4 / 8, as its narrow encoder);
+- dpc_all_gate      `temporal.dpc_frames: all` with `temporal.init: copy_gate`: the DPC reads the
+                    k frames, F_t among them (a departure from the paper's module), behind the
+                    gate, so that the context can hold frame t's motion.
 `--variants none` trains nothing and scores the reference rows alone.
 
 Each is scored beside the benchmark's Oracle of the same seed on three held-out splits: the
@@ -106,6 +109,7 @@ VARIANTS = {
     "forecast_only": ["model.forecast.reading_grad=0"],
     "forecast_half": ["model.forecast.reading_grad=0.5"],
     "forecast_paper_width": ["model.forecast.embed_dim=96", "model.forecast.num_heads=[3,6,12,24]"],
+    "dpc_all_gate": ["model.temporal.dpc_frames=all", "model.temporal.init=copy_gate"],
 }
 HS = ["t+0", "t+1", "t+3", "t+5"]
 TREES = {"pretrain": "pretraining tree (the selection split)", "bench": "benchmark tree",

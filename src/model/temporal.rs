@@ -46,6 +46,21 @@ pub struct TemporalConfig {
     /// context's share of the LayerNorm's statistics (about 2 % at the default scale,
     /// `copy_gate_starts_near_the_copy_and_opens_the_context_half`)
     pub init: TemporalInit,
+    /// which frames the DPC reads: `earlier` (default, the paper: "a DPC module processes
+    /// earlier frames (F_{t-1}, F_{t-2}, F_{t-3})") or `all`, the k frames with F_t among them
+    /// (not the paper's module; a departure, docs/results.md), so that the context can compare
+    /// frame t with the ones before it before the merge, as CoDEPS(+)'s block does with its k
+    /// frames
+    pub dpc_frames: DpcFrames,
+}
+
+/// `model.temporal.dpc_frames`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DpcFrames {
+    #[default]
+    Earlier,
+    All,
 }
 
 /// `model.temporal.init`.
@@ -71,6 +86,7 @@ impl Default for TemporalConfig {
             depth: 2,
             dpc_branch_mult: 1.0,
             init: TemporalInit::Default,
+            dpc_frames: DpcFrames::Earlier,
         }
     }
 }
@@ -83,13 +99,19 @@ pub struct TemporalScale {
     merge_norm: nn::LayerNorm,
     merge_reduction: nn::Linear,
     past: i64,
+    /// frames the DPC reads: the first `dpc_in` of the k (k − 1 or k)
+    dpc_in: i64,
 }
 
 impl TemporalScale {
     /// Scale with `c` channels and `heads` attention heads in the encoder; `past` frames (k).
     pub fn new(p: nn::Path, c: i64, heads: i64, past: i64, cfg: &TemporalConfig) -> Self {
         let branch = ((c as f64 * cfg.dpc_branch_mult).round() as i64).max(1);
-        let dpc = Dpc::new(&p / "dpc", (past - 1) * c, branch, c);
+        let dpc_in = match cfg.dpc_frames {
+            DpcFrames::Earlier => past - 1,
+            DpcFrames::All => past,
+        };
+        let dpc = Dpc::new(&p / "dpc", dpc_in * c, branch, c);
         let bcfg = BlockConfig::new(2 * c, 2 * heads);
         let blocks: Vec<SwinTransformerBlock> = (0..cfg.depth)
             .map(|j| SwinTransformerBlock::new(&p / "blocks" / j, &bcfg, j % 2 == 1, 0.0))
@@ -144,18 +166,29 @@ impl TemporalScale {
             merge_norm,
             merge_reduction,
             past,
+            dpc_in,
         }
+    }
+
+    /// The DPC's context of the frames it reads (the earlier ones, or all k).
+    ///
+    /// # Shapes
+    /// `frames`: `[B, T, C, H, W]` (oldest first, T = k) -> `[B, C, H, W]`
+    fn context(&self, frames: &Tensor, train: bool) -> Tensor {
+        let (_, _, c, h, w) = frames.size5().expect("temporal: [B, T, C, H, W]");
+        let n = self.dpc_in;
+        // -1: the batch size stays out of a TorchScript trace
+        let read = frames.narrow(1, 0, n).reshape([-1, n * c, h, w]); // [B, nC, H, W]
+        self.dpc.forward_t(&read, train)
     }
 
     /// # Shapes
     /// `frames`: `[B, T, C, H, W]` (oldest first, T = k) -> `F_t`: `[B, C, H, W]`
     pub fn forward_t(&self, frames: &Tensor, train: bool) -> Tensor {
-        let (_, t, c, h, w) = frames.size5().expect("temporal: [B, T, C, H, W]");
+        let t = frames.size()[1];
         debug_assert_eq!(t, self.past);
-        // -1: the batch size stays out of a TorchScript trace
-        let earlier = frames.narrow(1, 0, t - 1).reshape([-1, (t - 1) * c, h, w]); // [B, (T-1)C, H, W]
         let current = frames.select(1, t - 1); // [B, C, H, W]
-        let context = self.dpc.forward_t(&earlier, train); // [B, C, H, W]
+        let context = self.context(frames, train); // [B, C, H, W]
         let (mut x, h, w) = nchw_to_tokens(&Tensor::cat(&[context, current], 1)); // [B, H*W, 2C]
         for blk in &self.blocks {
             x = blk.forward_tokens_t(&x, h, w, None, train);
@@ -314,6 +347,46 @@ mod tests {
         // layers learn once the gate opens
         let bn = vs.variables()["dpc.conv.bn.weight"].shallow_clone();
         assert!((bn - GATE_SCALE).abs().max().double_value(&[]) < 1e-7);
+    }
+
+    /// `dpc_frames: all` reads frame t in the context, `earlier` does not; under `copy` both
+    /// start as F_t exactly.
+    #[test]
+    fn the_context_reads_frame_t_only_under_dpc_frames_all() {
+        for (frames, reads_t) in [(DpcFrames::Earlier, false), (DpcFrames::All, true)] {
+            tch::manual_seed(6);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let cfg = TemporalConfig {
+                init: TemporalInit::CopyGate,
+                dpc_frames: frames,
+                ..Default::default()
+            };
+            let m = TemporalScale::new(vs.root(), 8, 2, 4, &cfg);
+            let f = normalised_frames();
+            let ctx = m.context(&f, false);
+            for (j, expect) in [(0, true), (3, reads_t)] {
+                let g = f.copy();
+                let _ = g.select(1, j).g_add_scalar_(1.0);
+                let d = (m.context(&g, false) - &ctx).abs().max().double_value(&[]);
+                assert_eq!(
+                    d > 1e-6,
+                    expect,
+                    "{frames:?}: frame {j} moves the context by {d}"
+                );
+            }
+            let copy = TemporalScale::new(
+                vs.root() / "copy",
+                8,
+                2,
+                4,
+                &TemporalConfig {
+                    init: TemporalInit::Copy,
+                    ..cfg.clone()
+                },
+            );
+            let d = (copy.forward_t(&f, false) - f.select(1, 3)).abs().max();
+            assert!(d.double_value(&[]) < 1e-4, "{frames:?}: copy is not F_t");
+        }
     }
 
     #[test]
