@@ -3,9 +3,7 @@
 //! call give the numbers of one call per horizon / pair (eval mode, fixed automask noise).
 mod common;
 use pdcast::config::Config;
-use pdcast::data::batch::{collate, Batch};
-use pdcast::data::loader::{Loader, LoaderState};
-use pdcast::data::pipeline::{build_shared, loader_options, Role};
+use pdcast::data::batch::Batch;
 use pdcast::model::task::ForecastTask;
 use pdcast::run::build_task;
 use tch::{Kind, Tensor};
@@ -20,14 +18,7 @@ fn setup(model: &str) -> (Config, ForecastTask, Batch) {
     let cfg = Config::load(&config, &sets).unwrap();
     tch::manual_seed(3);
     let task = build_task(&cfg).unwrap();
-    let ds = build_shared(&cfg.data, Role::Train).unwrap();
-    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
-    let samples = loader
-        .epoch(LoaderState::default())
-        .next()
-        .unwrap()
-        .unwrap();
-    let batch = collate(&samples, task.vs.device()).unwrap();
+    let batch = common::first_train_batch(&cfg, task.vs.device());
     (cfg, task, batch)
 }
 

@@ -10,9 +10,6 @@
 //! decoders, forecaster and PoseNet are checked.
 mod common;
 use pdcast::config::Config;
-use pdcast::data::batch::{collate, Batch};
-use pdcast::data::loader::{Loader, LoaderState};
-use pdcast::data::pipeline::{build_shared, loader_options, Role};
 use pdcast::model::task::ForecastTask;
 use pdcast::run::build_task;
 use std::collections::BTreeMap;
@@ -30,17 +27,6 @@ fn task(model: &str, share: f64) -> (Config, ForecastTask) {
     tch::manual_seed(3);
     let task = build_task(&cfg).unwrap();
     (cfg, task)
-}
-
-fn batch(cfg: &Config) -> Batch {
-    let ds = build_shared(&cfg.data, Role::Train).unwrap();
-    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
-    let samples = loader
-        .epoch(LoaderState::default())
-        .next()
-        .unwrap()
-        .unwrap();
-    collate(&samples, tch::Device::Cpu).unwrap()
 }
 
 /// Trainable variables by name.
@@ -85,7 +71,7 @@ fn expected(name: &str, share: f64, all: &Tensor, read: &Tensor) -> Tensor {
 fn the_reading_parts_keep_their_share_of_the_forecast_gradient() {
     for model in ["smoke", "depth_ps_plus_smoke"] {
         let (cfg, full) = task(model, 1.0);
-        let b = batch(&cfg);
+        let b = common::first_train_batch(&cfg, tch::Device::Cpu);
         let shared: Vec<(f64, ForecastTask)> = [1.0, 0.0, 0.5]
             .into_iter()
             .map(|a| {

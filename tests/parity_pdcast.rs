@@ -10,9 +10,6 @@
 //! and reports the differences as JSON, which are judged here and printed (docs/benchmarks.md).
 mod common;
 use pdcast::config::Config;
-use pdcast::data::batch::collate;
-use pdcast::data::loader::{Loader, LoaderState};
-use pdcast::data::pipeline::{build_shared, loader_options, Role};
 use pdcast::run::build_task;
 use pdcast::train::checkpoint::{self, TrainState};
 use pdcast::train::optim::Optimizer;
@@ -108,14 +105,7 @@ fn pdcast_matches_the_pytorch_peer() {
     .unwrap();
 
     // one training batch (colour jitter on: the photometric loss reads the clean frames)
-    let ds = build_shared(&cfg.data, Role::Train).unwrap();
-    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
-    let samples = loader
-        .epoch(LoaderState::default())
-        .next()
-        .expect("a batch")
-        .unwrap();
-    let batch = collate(&samples, Device::Cpu).unwrap();
+    let batch = common::first_train_batch(&cfg, Device::Cpu);
     batch.save(&dir.join("batch.safetensors")).unwrap();
 
     let mut res: Vec<(String, Tensor)> = vec![];

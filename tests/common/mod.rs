@@ -114,6 +114,24 @@ pub fn tmpdir(name: &str) -> TestDir {
     TestDir(d)
 }
 
+/// The first training batch of `cfg` (its train split, augmentation and seed, as the trainer's
+/// loader draws it), collated on `device`.
+pub fn first_train_batch(
+    cfg: &pdcast::config::Config,
+    device: tch::Device,
+) -> pdcast::data::batch::Batch {
+    use pdcast::data::loader::{Loader, LoaderState};
+    use pdcast::data::pipeline::{build_shared, loader_options, Role};
+    let ds = build_shared(&cfg.data, Role::Train).unwrap();
+    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
+    let samples = loader
+        .epoch(LoaderState::default())
+        .next()
+        .expect("a batch")
+        .unwrap();
+    pdcast::data::batch::collate(&samples, device).unwrap()
+}
+
 /// The synthetic tree `configs/*_smoke.yaml` read (`data/synthetic/kitti360`, the Makefile's
 /// `smoke-data` target); generated here with the same arguments when absent.
 pub fn smoke_data() -> PathBuf {
