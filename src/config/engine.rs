@@ -108,6 +108,8 @@ pub struct TrainConfig {
     pub sync_batchnorm: bool,
     /// data-parallel settings, used when launched with several ranks (torchrun)
     pub distributed: DistConfig,
+    /// the warning for a depth map gone flat (docs/config.md, `train.flat_depth`)
+    pub flat_depth: FlatDepthConfig,
 }
 
 /// `train.distributed`: how ranks talk (docs/config.md, "Distributed training").
@@ -163,6 +165,28 @@ impl Default for TrainConfig {
             progress: true,
             sync_batchnorm: false,
             distributed: DistConfig::default(),
+            flat_depth: FlatDepthConfig::default(),
+        }
+    }
+}
+
+/// `train.flat_depth`: warn once when the spatial spread of the predicted log-depth (the
+/// `depth_spread` term: its standard deviation over an image's pixels, averaged over the
+/// batch) stays below `spread` for `logged_steps` logged steps in a row.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct FlatDepthConfig {
+    /// spread of the log-depth below which a map counts as flat; 0 turns the warning off
+    pub spread: f64,
+    /// logged steps (every `train.log_every`) in a row below `spread` before the warning
+    pub logged_steps: u64,
+}
+
+impl Default for FlatDepthConfig {
+    fn default() -> Self {
+        Self {
+            spread: 0.005,
+            logged_steps: 5,
         }
     }
 }

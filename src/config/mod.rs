@@ -14,6 +14,7 @@ use std::path::Path;
 
 mod engine;
 pub use engine::{
+    FlatDepthConfig,
     DistBackend, DistConfig, NonFinitePolicy, OptimConfig, OptimKind, ParamGroupConfig,
     PostProcessConfig, ScheduleConfig, ScheduleKind, TrainConfig,
 };
@@ -98,6 +99,13 @@ impl Config {
         }
         if t.clip_grad_norm < 0.0 {
             bail!("key `train.clip_grad_norm`: must be >= 0");
+        }
+        let f = &t.flat_depth;
+        if !(f.spread >= 0.0 && f.spread.is_finite()) {
+            bail!("key `train.flat_depth.spread`: must be >= 0 (0 turns the warning off)");
+        }
+        if f.logged_steps == 0 {
+            bail!("key `train.flat_depth.logged_steps`: must be at least 1");
         }
         let d = &self.train.distributed;
         if !(d.bucket_mb > 0.0 && d.bucket_mb.is_finite()) {

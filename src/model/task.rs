@@ -555,10 +555,30 @@ impl ForecastTask {
         if w.supervised_depth_on() {
             terms.push(("loss_depth".to_string(), dep.get(dev)));
         }
+        if w.photo + w.smooth > 0.0 || w.supervised_depth_on() {
+            terms.push(("depth_spread".to_string(), depth_spread(out, min_d, max_d)));
+        }
         Ok(Losses {
             forecast: forecast.0,
             total: total.get(dev),
             terms,
         })
     }
+}
+
+/// The spatial spread of the predicted log-depth: its standard deviation over each image's
+/// pixels (full-resolution disparity), averaged over the batch and the horizons; a diagnostic,
+/// not a loss (detached). A depth map gone flat (the constant predictor) has a spread near 0.
+pub fn depth_spread(out: &BTreeMap<i64, HorizonOutputs>, min_d: f64, max_d: f64) -> Tensor {
+    let per: Vec<Tensor> = out
+        .values()
+        .map(|o| {
+            let log_depth = disp_to_depth(&o.disp[0].detach(), min_d, max_d).1.log();
+            log_depth
+                .flatten(1, -1)
+                .std_dim(Some([1i64].as_slice()), true, false)
+                .mean(Kind::Float)
+        })
+        .collect();
+    Tensor::stack(&per, 0).mean(Kind::Float)
 }

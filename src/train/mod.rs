@@ -1,5 +1,6 @@
 //! The training engine: optimisers, schedules, checkpoints, logging and the one training loop.
 pub mod checkpoint;
+pub mod flat_depth;
 pub mod ddp;
 mod forecast;
 pub mod interrupt;

@@ -449,6 +449,7 @@ where
     let (mut since_ckpt, mut last_ckpt, mut final_loss) = (Vec::new(), None, None);
     // The PDC-Q of a validation run at this step; taken by the checkpoint of the same step only.
     let mut last_val: Option<f64> = None;
+    let mut flat = crate::train::flat_depth::FlatDepthWatch::new(&t.flat_depth);
     while state.step < end {
         if let Some(signal) = stop_signal(ddp.as_ref(), state.step)? {
             // the last completed step: on disk already when a checkpoint was written at it
@@ -574,6 +575,11 @@ where
             m.write(&rec)?;
         }
         let log_now = s.is_multiple_of(t.log_every) || s == end;
+        if let Some((_, v)) = acc.terms.iter().find(|(n, _)| n == "depth_spread") {
+            if let Some(line) = log_now.then(|| flat.observe(s, *v)).flatten() {
+                say(&line);
+            }
+        }
         if let Some(tb) = &mut tb {
             if log_now {
                 log_scalars(tb, s, loss, lr, grad_norm, sps, &acc.terms);
