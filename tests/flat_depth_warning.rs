@@ -1,7 +1,9 @@
-//! `train` warns once when the depth map goes flat (train.flat_depth): a run forced into a
-//! collapse (smoothness alone at a huge weight and a high learning rate drives the disparity's
-//! sigmoid to one end within a few steps) prints the warning, and every step logs the spread to
-//! metrics.jsonl and to TensorBoard (`train/depth_spread`).
+//! `train` warns once when the depth map is flat (train.flat_depth): a run whose depth range is
+//! forced down to [10, 10.05] m (whatever the decoder learns, the log-depth varies by under
+//! 0.005 over an image) prints the warning after `logged_steps` logged steps, naming the step
+//! the flat run began, and every step logs the spread to metrics.jsonl and to TensorBoard
+//! (`train/depth_spread`). A collapse reached by training itself is chaotic (on the same tree
+//! it depends on the thread count, docs/results.md), so the test forces the flat map by config.
 mod common;
 use common::{pdcast, smoke_data, tmpdir};
 
@@ -20,7 +22,7 @@ fn a_run_forced_into_a_flat_depth_map_warns_once() {
         "--set",
         &root,
         "--set",
-        "train.steps=8",
+        "train.steps=5",
         "--set",
         "train.log_every=1",
         "--set",
@@ -30,11 +32,9 @@ fn a_run_forced_into_a_flat_depth_map_warns_once() {
         "--set",
         "data.batch_size=1",
         "--set",
-        "loss.weights.photo=0",
+        "model.depth_decoder.min_depth=10",
         "--set",
-        "loss.weights.smooth=1e4",
-        "--set",
-        "optim.lr=1e-2",
+        "model.depth_decoder.max_depth=10.05",
         "--set",
         "train.flat_depth.logged_steps=3",
     ]);
@@ -53,22 +53,14 @@ fn a_run_forced_into_a_flat_depth_map_warns_once() {
             v["depth_spread"].as_f64().expect("depth_spread logged")
         })
         .collect();
-    assert_eq!(spreads.len(), 8);
-    // the untrained map varies (its spread is above the threshold); the warning names the
-    // first step of a run of three flat logged steps
-    assert!(spreads[0] > 0.005, "{spreads:?}");
-    let since: usize = warnings[0]
-        .trim_start_matches("warning: depth map flat since step ")
-        .split(' ')
-        .next()
-        .and_then(|s| s.parse().ok())
-        .expect("a step in the warning");
-    let flat = |i: usize| spreads[i - 1] < 0.005;
+    assert_eq!(spreads.len(), 5);
+    assert!(spreads.iter().all(|&s| s < 0.005), "{spreads:?}");
     assert!(
-        (since..since + 3).all(flat) && !flat(since - 1),
-        "{} vs {spreads:?}",
+        warnings[0].starts_with("warning: depth map flat since step 1 "),
+        "{}",
         warnings[0]
     );
+    assert!(warnings[0].contains("for 3 logged steps"), "{}", warnings[0]);
     let tb: Vec<u8> = std::fs::read_dir(run.join("tb"))
         .unwrap()
         .flat_map(|e| std::fs::read(e.unwrap().path()).unwrap())
