@@ -60,11 +60,18 @@ fn a_run_forced_into_a_flat_depth_map_warns_once() {
         "{}",
         warnings[0]
     );
-    assert!(warnings[0].contains("for 3 logged steps"), "{}", warnings[0]);
+    assert!(
+        warnings[0].contains("for 3 logged steps"),
+        "{}",
+        warnings[0]
+    );
     let tb: Vec<u8> = std::fs::read_dir(run.join("tb"))
         .unwrap()
         .flat_map(|e| std::fs::read(e.unwrap().path()).unwrap())
         .collect();
     let tag = b"train/depth_spread";
-    assert!(tb.windows(tag.len()).any(|w| w == tag), "no TensorBoard scalar");
+    assert!(
+        tb.windows(tag.len()).any(|w| w == tag),
+        "no TensorBoard scalar"
+    );
 }

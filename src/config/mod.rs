@@ -14,9 +14,8 @@ use std::path::Path;
 
 mod engine;
 pub use engine::{
-    FlatDepthConfig,
-    DistBackend, DistConfig, NonFinitePolicy, OptimConfig, OptimKind, ParamGroupConfig,
-    PostProcessConfig, ScheduleConfig, ScheduleKind, TrainConfig,
+    DistBackend, DistConfig, FlatDepthConfig, NonFinitePolicy, OptimConfig, OptimKind,
+    ParamGroupConfig, PostProcessConfig, ScheduleConfig, ScheduleKind, TrainConfig,
 };
 
 /// A whole run: what to train, on what, and how.

@@ -30,7 +30,7 @@ impl FlatDepthWatch {
         if self.warned || self.cfg.spread <= 0.0 {
             return None;
         }
-        if !(spread < self.cfg.spread) {
+        if spread.is_nan() || spread >= self.cfg.spread {
             self.flat_since = None;
             return None;
         }
@@ -67,13 +67,21 @@ mod tests {
         for s in [50, 60] {
             assert!(w.observe(s, 0.001).is_none());
         }
-        let line = w.observe(70, 0.001).expect("warning after 3 flat logged steps");
-        assert!(line.starts_with("warning: depth map flat since step 50"), "{line}");
+        let line = w
+            .observe(70, 0.001)
+            .expect("warning after 3 flat logged steps");
+        assert!(
+            line.starts_with("warning: depth map flat since step 50"),
+            "{line}"
+        );
         assert!(w.observe(80, 0.001).is_none(), "warned once");
         // NaN is not flat; spread 0 turns the watch off
         let mut w = FlatDepthWatch::new(&cfg);
         assert!((0..5).all(|s| w.observe(s, f64::NAN).is_none()));
-        let mut off = FlatDepthWatch::new(&FlatDepthConfig { spread: 0.0, logged_steps: 1 });
+        let mut off = FlatDepthWatch::new(&FlatDepthConfig {
+            spread: 0.0,
+            logged_steps: 1,
+        });
         assert!(off.observe(1, 0.0).is_none());
     }
 }

@@ -1,7 +1,7 @@
 //! The training engine: optimisers, schedules, checkpoints, logging and the one training loop.
 pub mod checkpoint;
-pub mod flat_depth;
 pub mod ddp;
+pub mod flat_depth;
 mod forecast;
 pub mod interrupt;
 pub mod log;
