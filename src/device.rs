@@ -20,6 +20,15 @@ mod ffi {
         pub fn is_autocast_enabled(device_type: i8) -> bool;
         #[link_name = "_ZN2at8autocast11clear_cacheEv"]
         pub fn clear_cache();
+        // `at::Context& at::globalContext()` and three of its setters (`this` comes first)
+        #[link_name = "_ZN2at13globalContextEv"]
+        pub fn global_context() -> *mut std::ffi::c_void;
+        #[link_name = "_ZN2at7Context21setDeterministicCuDNNEb"]
+        pub fn set_deterministic_cudnn(ctx: *mut std::ffi::c_void, b: bool);
+        #[link_name = "_ZN2at7Context17setBenchmarkCuDNNEb"]
+        pub fn set_benchmark_cudnn(ctx: *mut std::ffi::c_void, b: bool);
+        #[link_name = "_ZN2at7Context17setAllowTF32CuDNNEb"]
+        pub fn set_allow_tf32_cudnn(ctx: *mut std::ffi::c_void, b: bool);
     }
 }
 
@@ -70,6 +79,56 @@ fn device_type(d: Device) -> i8 {
         DEV_CUDA
     } else {
         DEV_CPU
+    }
+}
+
+/// `cudnn.mode`: how cuDNN picks its convolution algorithms (no effect on CPU).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum CudnnMode {
+    /// libtorch's default: heuristics, non-deterministic algorithms allowed, no autotuning
+    #[default]
+    Default,
+    /// deterministic algorithms only, no autotuning (`torch.backends.cudnn.deterministic = True`)
+    Deterministic,
+    /// autotuned per input shape, the fastest algorithm whatever its determinism
+    /// (`torch.backends.cudnn.benchmark = True`)
+    Benchmark,
+}
+
+/// The `cudnn:` section: cuDNN's algorithm choice and TF32 for convolutions (CUDA only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CudnnConfig {
+    pub mode: CudnnMode,
+    /// TF32 tensor-core convolutions on Ampere and later; PyTorch's default true
+    /// (`torch.backends.cudnn.allow_tf32`); false = convolutions in full fp32
+    pub tf32: bool,
+}
+
+impl Default for CudnnConfig {
+    fn default() -> Self {
+        Self {
+            mode: CudnnMode::Default,
+            tf32: true,
+        }
+    }
+}
+
+/// Set libtorch's process-wide cuDNN flags from `cfg` (plain flags of `at::globalContext()`,
+/// read when a convolution runs; harmless without CUDA).
+pub fn apply_cudnn(cfg: &CudnnConfig) {
+    let (det, bench) = match cfg.mode {
+        CudnnMode::Default => (false, false),
+        CudnnMode::Deterministic => (true, false),
+        CudnnMode::Benchmark => (false, true),
+    };
+    // SAFETY: the global context lives for the whole process; the setters store a bool.
+    unsafe {
+        let ctx = ffi::global_context();
+        ffi::set_deterministic_cudnn(ctx, det);
+        ffi::set_benchmark_cudnn(ctx, bench);
+        ffi::set_allow_tf32_cudnn(ctx, cfg.tf32);
     }
 }
 

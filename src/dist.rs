@@ -90,12 +90,16 @@ pub struct DistEnv {
 }
 
 impl DistEnv {
-    /// None when WORLD_SIZE is unset or 1 (a plain single-process run: nothing changes).
-    pub fn from_env() -> Result<Option<Self>> {
-        Self::from_lookup(|k| std::env::var(k).ok())
+    /// None when WORLD_SIZE is unset, or 1 (a plain single-process run: nothing changes) unless
+    /// `single_rank` asks for a group of one (`train.distributed.single_rank`).
+    pub fn from_env(single_rank: bool) -> Result<Option<Self>> {
+        Self::from_lookup(|k| std::env::var(k).ok(), single_rank)
     }
 
-    pub fn from_lookup(get: impl Fn(&str) -> Option<String>) -> Result<Option<Self>> {
+    pub fn from_lookup(
+        get: impl Fn(&str) -> Option<String>,
+        single_rank: bool,
+    ) -> Result<Option<Self>> {
         let Some(world) = get("WORLD_SIZE") else {
             return Ok(None);
         };
@@ -108,7 +112,7 @@ impl DistEnv {
         if world == 0 {
             bail!("environment variable WORLD_SIZE=0: a job needs at least one process");
         }
-        if world == 1 {
+        if world == 1 && !single_rank {
             return Ok(None);
         }
         let need = |key: &str| -> Result<String> {
@@ -362,7 +366,7 @@ mod tests {
             .iter()
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
-        DistEnv::from_lookup(|k| m.get(k).cloned())
+        DistEnv::from_lookup(|k| m.get(k).cloned(), false)
     }
 
     #[test]

@@ -90,6 +90,7 @@ pub fn build_task_on(cfg: &Config, cuda_index: usize) -> Result<ForecastTask> {
         }
         d => d,
     };
+    device::apply_cudnn(&cfg.cudnn);
     device::seed_torch(cfg.seed);
     let mut vs = nn::VarStore::new(dev);
     let classes = cfg.data.label_set.num_classes() as i64;

@@ -72,6 +72,10 @@ pub struct EvalArgs {
     /// evaluate at most N samples (0 = all)
     #[arg(long, default_value_t = 0)]
     pub limit: usize,
+    /// run the models on this device (`auto`, `cpu`, `cuda`) instead of the one their
+    /// checkpoints were trained on
+    #[arg(long)]
+    pub device: Option<String>,
     /// also write every scored frame as PNGs (docs/formats.md) under OUT/frames/{gt,pred}/t+Δ/
     /// (with several checkpoints OUT/frames/<k>-<model>/...), which `pdcast score --gt
     /// OUT/frames/gt --pred OUT/frames/pred` re-scores
@@ -150,7 +154,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let several = args.checkpoint.len() > 1;
     let mut rows: Vec<Row> = Vec::new();
     for (k, ckpt) in args.checkpoint.iter().enumerate() {
-        let (mut cfg, task) = load_checkpoint_task(ckpt, &[])?;
+        let device: Vec<String> = args.device.iter().map(|d| format!("device={d}")).collect();
+        let (mut cfg, task) = load_checkpoint_task(ckpt, &device)?;
         for (what, ours, theirs) in [(
             "data.label_set",
             data_cfg.data.label_set.name().to_string(),

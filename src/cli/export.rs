@@ -45,6 +45,15 @@ pub struct ExportArgs {
     /// size; the feed size is fixed)
     #[arg(long, default_value_t = 2)]
     pub batch: i64,
+    /// override a key of the checkpoint's config, e.g. `--set device=cuda` to trace on CUDA
+    /// (repeatable)
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// (torchscript) also write the trace's example input and the eager Rust forward's output
+    /// of it to this file (tensors `input`, `output`; `Tensor::save_multi`, which
+    /// `torch.jit.load` opens), so another runtime can check the module against Rust
+    #[arg(long)]
+    pub example: Option<PathBuf>,
 }
 
 pub fn run(args: &ExportArgs) -> Result<()> {
@@ -56,15 +65,21 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     }
     // every file this export writes, checked before the model is even loaded
     let (enc_path, fc_path) = split_paths(&args.out);
-    let outputs = match args.format {
+    let mut outputs = match args.format {
         ExportFormat::Safetensors => vec![args.out.clone()],
         ExportFormat::Torchscript => vec![args.out.clone(), enc_path.clone(), fc_path.clone()],
     };
+    if let Some(e) = &args.example {
+        if args.format != ExportFormat::Torchscript {
+            bail!("--example: only with --format torchscript");
+        }
+        outputs.push(e.clone());
+    }
     for o in &outputs {
         crate::util::check_output_file(o, &[&args.checkpoint])
             .with_context(|| format!("--out {}", args.out.display()))?;
     }
-    let (cfg, mut task) = load_checkpoint_task(&args.checkpoint, &[])?;
+    let (cfg, mut task) = load_checkpoint_task(&args.checkpoint, &args.set)?;
     match args.format {
         ExportFormat::Safetensors => {
             let tensors: Vec<(String, Tensor)> = task
@@ -118,10 +133,22 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                     [s[1], s[2], s[3]]
                 })
                 .collect();
+            let forward = |x: &Tensor| {
+                pack_outputs(
+                    &model.forward_t(x, &horizons, false),
+                    &horizons,
+                    min_d,
+                    max_d,
+                )
+            };
             let whole = trace(&[example.shallow_clone()], &mut |x: &[Tensor]| {
-                let out = model.forward_t(&x[0], &horizons, false);
-                vec![pack_outputs(&out, &horizons, min_d, max_d)]
+                vec![forward(&x[0])]
             })?;
+            // the eager forward, outside the tracer, on the same input
+            let eager = args
+                .example
+                .as_ref()
+                .map(|_| tch::no_grad(|| forward(&example)));
             let encoder = trace(&[frames.shallow_clone()], &mut |x: &[Tensor]| {
                 vec![pack_features(&model.encode_frames(&x[0], false))]
             })?;
@@ -150,6 +177,9 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 }
                 res?;
             }
+            if let (Some(path), Some(eager)) = (&args.example, &eager) {
+                write_example(path, &example, eager)?;
+            }
             let d: i64 = shapes.iter().map(|s| s[0] * s[1] * s[2]).sum();
             println!(
                 "exported TorchScript to {} (input [B, {t}, 3, {h}, {w}], any B; output [B, K, C+4, H, W] \
@@ -163,6 +193,21 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `input` and `output` through `Tensor::save_multi` (a TorchScript archive), via a temporary name.
+fn write_example(path: &Path, input: &Tensor, output: &Tensor) -> Result<()> {
+    let tmp = crate::util::temp_path(path);
+    let (input, output) = (input.to(tch::Device::Cpu), output.to(tch::Device::Cpu));
+    let res = Tensor::save_multi(&[("input", &input), ("output", &output)], &tmp)
+        .map_err(|e| anyhow!("writing {}: {e}", path.display()))
+        .and_then(|_| {
+            std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+        });
+    if res.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    res
 }
 
 /// Traces `f` on `inputs` into a module whose `forward` it becomes.

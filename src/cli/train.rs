@@ -26,12 +26,17 @@ pub struct TrainArgs {
     /// train.steps); 0 on a fresh run writes the initialisation as `step-00000000`
     #[arg(long)]
     pub stop_at_step: Option<u64>,
+    /// write the first training batch (as collated for step 1) to this safetensors file before
+    /// training: the input of `tools/reference/pdcast.py bench|parity` (docs/formats.md)
+    #[arg(long)]
+    pub dump_batch: Option<PathBuf>,
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     let mut cfg = Config::load(&args.config, &args.set)?;
     // a torchrun worker (WORLD_SIZE > 1): meet the other ranks before anything else
-    let dist = match DistEnv::from_env()? {
+    let single = cfg.train.distributed.single_rank;
+    let dist = match DistEnv::from_env(single)? {
         None => None,
         Some(env) => Some(Arc::new(join(&mut cfg, &env)?)),
     };
@@ -52,6 +57,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     // alone writes it; a check by every rank would race with rank 0's writes)
     if dist.as_ref().is_none_or(|pg| pg.rank == 0) {
         crate::util::check_output_dir(&run_dir).context("--run-dir")?;
+    }
+    if let Some(p) = &args.dump_batch {
+        dump_first_batch(&cfg, p).context("--dump-batch")?;
     }
     // SIGINT / SIGTERM end the run after the current step, with a checkpoint
     crate::train::interrupt::install();
@@ -83,7 +91,29 @@ fn join(cfg: &mut Config, env: &DistEnv) -> Result<ProcessGroup> {
     let d = &cfg.train.distributed;
     let cuda = cfg.device.resolve()?.is_cuda();
     let nccl = cuda && d.backend == DistBackend::Auto && has_nccl();
-    ProcessGroup::init(env, Duration::from_secs_f64(d.timeout_s), nccl)
+    let pg = ProcessGroup::init(env, Duration::from_secs_f64(d.timeout_s), nccl)?;
+    if env.rank == 0 {
+        eprintln!(
+            "process group: {} rank(s), backend {}",
+            env.world,
+            if nccl { "nccl" } else { "gloo" }
+        );
+    }
+    Ok(pg)
+}
+
+/// The first batch of the training order (rank 0's shard), collated on the CPU, to `path`.
+fn dump_first_batch(cfg: &Config, path: &std::path::Path) -> Result<()> {
+    use crate::data::loader::{Loader, LoaderState};
+    use crate::data::pipeline::{build_shared, loader_options, Role};
+    crate::util::check_output_file(path, &[])?;
+    let ds = build_shared(&cfg.data, Role::Train)?;
+    let loader = Loader::new(ds, loader_options(&cfg.data, Role::Train, cfg.seed));
+    let samples = loader
+        .epoch(LoaderState::default())
+        .next()
+        .context("the training split yields no batch")??;
+    crate::data::batch::collate(&samples, tch::Device::Cpu)?.save(path)
 }
 
 fn run_name(cfg: &Config, path: &std::path::Path) -> String {

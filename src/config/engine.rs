@@ -125,6 +125,10 @@ pub struct DistConfig {
     pub backend: DistBackend,
     /// rank 0's BatchNorm running statistics to every rank before each step (DDP's default)
     pub broadcast_buffers: bool,
+    /// also form a process group when the job has one process (`torchrun --nproc-per-node 1`):
+    /// the backend and SyncBatchNorm's all-reduce then run on one rank, which checks them on a
+    /// machine with one GPU (`make gpu-check`); default false (a plain single-process run)
+    pub single_rank: bool,
 }
 
 impl Default for DistConfig {
@@ -134,6 +138,7 @@ impl Default for DistConfig {
             timeout_s: 1800.0,
             backend: DistBackend::Auto,
             broadcast_buffers: true,
+            single_rank: false,
         }
     }
 }

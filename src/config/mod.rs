@@ -4,7 +4,7 @@
 //! `deny_unknown_fields` everywhere, so an unknown or misspelt key is an error naming the key's
 //! dotted path and the file. The resolved config (all defaults filled in) is what a run saves.
 use crate::data::DataConfig;
-use crate::device::{DeviceChoice, Precision};
+use crate::device::{CudnnConfig, DeviceChoice, Precision};
 use crate::loss::LossConfig;
 use crate::model::ModelConfig;
 use anyhow::{anyhow, bail, Context, Result};
@@ -31,6 +31,8 @@ pub struct Config {
     pub device: DeviceChoice,
     /// `fp32` or `bf16` (autocast of the forward pass; weights and optimiser stay fp32)
     pub precision: Precision,
+    /// cuDNN's algorithm choice (`default`, `deterministic`, `benchmark`) and TF32 (CUDA only)
+    pub cudnn: CudnnConfig,
     /// libtorch intra-op threads; 0 = libtorch's default
     pub threads: i32,
     pub model: ModelConfig,
