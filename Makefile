@@ -18,7 +18,7 @@ NPROC ?= 1
 TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
-.PHONY: setup build test test-isa test-one demo train-kitti train-smoke smoke-data bench benchmark protocol-study depth-study lint fmt doctor
+.PHONY: setup build test test-isa test-one gpu-check gpu-bin demo train-kitti train-smoke smoke-data bench benchmark protocol-study depth-study lint fmt doctor
 
 setup: $(STAMP)
 
@@ -44,6 +44,17 @@ test-one: build
 
 doctor: build
 	$(BIN) doctor
+
+# CUDA training, bf16, export, speed and NCCL in one pass on a machine with a GPU, from a built
+# binary and that machine's own PyTorch; no cargo there (docs/benchmarks.md, "gpu-check"). No GPU:
+# it says so and exits 0; GPU_CHECK_DEVICE=cpu is the dry run that tests/gpu_check.rs runs.
+PDCAST_BIN ?= $(BIN)
+gpu-check:
+	PDCAST_BIN=$(PDCAST_BIN) $(if $(wildcard $(VPY)),PDCAST_PYTHON=$(VPY)) bash tools/gpu_check.sh
+
+# The stripped binary to carry to a GPU machine: out/gpu-bin/pdcast
+gpu-bin: build
+	mkdir -p out/gpu-bin && strip -o out/gpu-bin/pdcast $(BIN)
 
 demo: smoke-data
 	bash tools/demo.sh

@@ -4,7 +4,7 @@ and a CPU timing reference for the training step.
 
     python tools/reference/pdcast.py parity --dir D [--out D/python.json] [--noise grouped|per-target|zero]
                                             [--dump FLOOR.safetensors | --floor FLOOR.safetensors]
-    python tools/reference/pdcast.py bench  --dir D --threads T --steps N [--warmup 1]
+    python tools/reference/pdcast.py bench  --dir D --threads T --steps N [--warmup 1] [--device cuda] [--bf16]
     python tools/reference/pdcast.py load   --checkpoint step-XXXXXXXX.safetensors
 
 The network is rebuilt from the resolved config stored in a pdcast checkpoint (safetensors
@@ -84,9 +84,35 @@ DPC_INPUTS = (None, 0, 0, 0, 3)
 # checkpoint and batch files
 # ---------------------------------------------------------------------------------------------
 
+SAFETENSORS_DTYPES = {"F64": torch.float64, "F32": torch.float32, "F16": torch.float16,
+                      "BF16": torch.bfloat16, "I64": torch.int64, "I32": torch.int32,
+                      "I16": torch.int16, "I8": torch.int8, "U8": torch.uint8, "BOOL": torch.bool}
+
+
+def read_safetensors_plain(path):
+    """(tensors, metadata) of a safetensors file without the `safetensors` package (a Python
+    with torch alone, as on a borrowed GPU machine): u64 header length, JSON header, raw data."""
+    with open(path, "rb") as f:
+        data = f.read()
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8:8 + n])
+    meta = header.pop("__metadata__", None) or {}
+    tensors = {}
+    for k, v in header.items():
+        a, b = v["data_offsets"]
+        dt = SAFETENSORS_DTYPES[v["dtype"]]
+        raw = bytearray(data[8 + n + a:8 + n + b])
+        t = torch.frombuffer(raw, dtype=dt) if raw else torch.empty(0, dtype=dt)
+        tensors[k] = t.reshape(v["shape"])
+    return tensors, meta
+
+
 def read_safetensors(path):
     """(tensors, metadata) of a safetensors file."""
-    from safetensors import safe_open
+    try:
+        from safetensors import safe_open
+    except ImportError:
+        return read_safetensors_plain(path)
 
     with safe_open(path, framework="pt") as f:
         meta = dict(f.metadata() or {})
@@ -109,6 +135,17 @@ def load_checkpoint(path):
         elif not k.startswith("optim."):
             raise SystemExit(f"error: {path}: unexpected tensor `{k}`")
     return cfg, sd
+
+
+def to_device(x, device):
+    """A loaded batch (dicts, lists, tensors) with every tensor on ``device``."""
+    if isinstance(x, torch.Tensor):
+        return x.to(device)
+    if isinstance(x, dict):
+        return {k: to_device(v, device) for k, v in x.items()}
+    if isinstance(x, list):
+        return [to_device(v, device) for v in x]
+    return x
 
 
 def find_checkpoint(d):
@@ -658,23 +695,33 @@ def set_lr(opt, lr):
         g["lr"] = lr * g["lr_mult"]
 
 
-def train_step(task, cfg, batch, opt, noise=None, times=None):
+def _clock(device):
+    """perf_counter after the device's queued work is done (CUDA runs asynchronously)."""
+    if device is not None and device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()
+
+
+def train_step(task, cfg, batch, opt, noise=None, times=None, device=None, bf16=False):
     """One training step as pdcast's trainer does it: forward (train mode), pose + losses,
-    backward, optional gradient clipping, optimiser step. Returns (terms, total)."""
-    t0 = time.perf_counter()
+    backward, optional gradient clipping, optimiser step. Returns (terms, total). ``bf16``:
+    forward and losses under bf16 autocast, as pdcast's ``precision: bf16``."""
+    dev_type = device.type if device is not None else "cpu"
+    t0 = _clock(device)
     task.train()
     opt.zero_grad(set_to_none=True)
-    out = task(task.model_frames(batch), [t["horizon"] for t in batch["targets"]])
-    t1 = time.perf_counter()
-    terms, total = task.losses(batch, cfg, out, noise)
-    t2 = time.perf_counter()
+    with torch.autocast(dev_type, dtype=torch.bfloat16, enabled=bf16):
+        out = task(task.model_frames(batch), [t["horizon"] for t in batch["targets"]])
+        t1 = _clock(device)
+        terms, total = task.losses(batch, cfg, out, noise)
+    t2 = _clock(device)
     total.backward()
-    t3 = time.perf_counter()
+    t3 = _clock(device)
     clip = float(cfg["train"].get("clip_grad_norm", 0.0))
     if clip > 0:
         torch.nn.utils.clip_grad_norm_([p for p in task.parameters() if p.grad is not None], clip)
     opt.step()
-    t4 = time.perf_counter()
+    t4 = _clock(device)
     if times is not None:
         times.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3))
     return terms, total
@@ -937,20 +984,28 @@ def bench(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg, sd = load_checkpoint(find_checkpoint(args.dir))
-    task = build(cfg, sd)
     batch = load_batch(os.path.join(args.dir, "batch.safetensors"))
+    device = torch.device(args.device)
+    if device.type != "cpu":
+        # every tensor the peer creates without a device (grids, masks, noise) goes there too
+        torch.set_default_device(device)
+        sd = {k: v.to(device) for k, v in sd.items()}
+        batch = to_device(batch, device)
+        torch.cuda.reset_peak_memory_stats(device)
+    task = build(cfg, sd).to(device)
     opt = make_optimizer(task, cfg)
     noise = noise_grouped  # drawn as in training
     times = []
     for i in range(args.warmup + args.steps):
         set_lr(opt, lr_at(cfg, i))
-        train_step(task, cfg, batch, opt, noise, times)
+        train_step(task, cfg, batch, opt, noise, times, device, args.bf16)
+    peak = torch.cuda.max_memory_allocated(device) if device.type == "cuda" else None
     # one more step under torch's FLOP counter: forward + PoseNet + losses + backward (matmuls and
     # convolutions, the arithmetic that dominates; elementwise ops are not counted)
     from torch.utils.flop_counter import FlopCounterMode
     counter = FlopCounterMode(display=False)
     with counter:
-        train_step(task, cfg, batch, opt, noise, [])
+        train_step(task, cfg, batch, opt, noise, [], device, args.bf16)
     flops = counter.get_total_flops()
     t = times[args.warmup:]
     n = max(len(t), 1)
@@ -960,7 +1015,8 @@ def bench(args) -> int:
     line = {"impl": "pytorch-eager", "torch": torch.__version__, "threads": torch.get_num_threads(),
             "steps": len(t), "batch": bsz, "step_s": per, "forward_s": fwd, "pose_losses_s": loss,
             "backward_s": bwd, "optim_s": step, "samples_per_s": bsz / per if per > 0 else None,
-            "flops_per_step": flops,
+            "flops_per_step": flops, "device": str(device), "bf16": args.bf16,
+            "max_memory_allocated": peak,
             "drop_path": "not applied" if float(cfg["model"]["encoder"].get("drop_path_rate", 0)) > 0 else "off"}
     print(json.dumps(line))
     return 0
@@ -1000,6 +1056,8 @@ def main() -> int:
     b.add_argument("--threads", type=int, default=0)
     b.add_argument("--steps", type=int, default=3)
     b.add_argument("--warmup", type=int, default=1)
+    b.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    b.add_argument("--bf16", action="store_true", help="forward and losses under bf16 autocast")
     c = sub.add_parser("load", help="load a pdcast checkpoint strictly and count parameters")
     c.add_argument("--checkpoint", required=True)
     a = ap.parse_args()

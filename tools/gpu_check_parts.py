@@ -1,0 +1,439 @@
+"""The parts of `make gpu-check` (tools/gpu_check.py), one function each, in the order they run.
+Each appends its table rows; a failed command raises Stop, which becomes the part's FAIL row."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import statistics
+import subprocess
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# every training run: no pictures, no progress bar, a checkpoint only at the end
+COMMON = ["train.image_every=0", "train.log_every=1", "train.checkpoint_every=1000",
+          "train.progress=false", "data.workers=2"]
+# the correctness runs: nothing drawn from the device's own generator (stochastic depth,
+# auto-masking noise); Adam's eps at 1e-3 so that a gradient that is zero up to rounding does
+# not move its weight by ±lr with a sign the rounding picks (tests/distributed.rs); lr 1e-5 so
+# that steps 2-3 check the update without its rounding being amplified (at the smoke config's
+# 3e-4 two thread counts part by 5e-3 in the third gradient norm, through train-mode BatchNorm)
+EXACT = ["model.encoder.drop_path_rate=0", "loss.photometric.automask=false", "optim.eps=1e-3",
+         "optim.lr=1e-5"]
+STEPS = 3  # correctness steps
+FACTOR = 10.0  # tolerance = FACTOR × the larger measured floor
+EXPORT_BOUND = 1e-3  # tests/smoke_train.rs: TorchScript fuses and reorders the same fp32 ops
+EVAL_BOUND = 0.1  # percentage points: rounding flips a few pixels; a wrong device moves whole segments
+
+
+class Stop(Exception):
+    def __init__(self, check, measured):
+        super().__init__(check)
+        self.check, self.measured = check, measured
+
+
+def row(check, result, measured, bound, s=None):
+    r = {"check": check, "result": result, "measured": measured, "bound": bound}
+    if s is not None:
+        r["s"] = s
+    return r
+
+
+def sizes(device):
+    """The trees and configs: the smoke config and the paper's 192×704 on a GPU; one tiny tree
+    for every size in the CPU dry run (`tiny` is also the stored reference's second entry)."""
+    tiny = {"name": "tiny", "tree": ["--sequences", "1", "--frames", "12", "--height", "32",
+                                     "--width", "96", "--seed", "1"],
+            "config": "configs/smoke.yaml", "ref": "tiny", "batch": 1, "probe": [2],
+            "sets": ["data.resize=[32,96]", "data.past_frames=2", "data.horizons=[0,1]",
+                     "data.batch_size=1", "data.workers=1"],
+            "speed_steps": 3, "peer_steps": 1, "bf16_steps": 4, "eval_limit": 2}
+    if device == "cpu":
+        return {"smoke": tiny, "paper": tiny, "tiny": tiny}
+    smoke = {"name": "smoke", "tree": ["--sequences", "2", "--frames", "40", "--height", "64",
+                                       "--width", "192", "--seed", "1"],
+             "config": "configs/smoke.yaml", "ref": "smoke", "batch": 2, "sets": [],
+             "speed_steps": 10, "peer_steps": 5, "bf16_steps": 20, "eval_limit": 4}
+    paper = {"name": "paper", "tree": ["--sequences", "1", "--frames", "20", "--height", "192",
+                                       "--width", "704", "--seed", "3"],
+             "config": "configs/pdcast_kitti360.yaml", "batch": 1, "probe": [8, 4, 2],
+             "sets": ["model.init=[]", "data.workers=4"], "speed_steps": 6, "peer_steps": 4}
+    return {"smoke": smoke, "paper": paper, "tiny": tiny}
+
+
+class Context:
+    def __init__(self, runner, device, sizes_, reference, out):
+        self.r, self.dev, self.sizes, self.ref, self.out = runner, device, sizes_, reference, out
+        self.raw, self.device_name, self.init, self.trained = {}, device, None, None
+
+    def run_dir(self, name):
+        return os.path.join(self.out, "runs", name)
+
+
+def tree(out, size):
+    return os.path.join(out, "data", size["name"])
+
+
+def train(r, out, size, name, sets, extra=(), keep=True):
+    """`pdcast train` of `size` into runs/NAME (cleared first); its metrics.jsonl rows. Without
+    `keep` its checkpoint (hundreds of MB with the Adam moments) is removed."""
+    d = os.path.join(out, "runs", name)
+    subprocess.run(["rm", "-rf", d], check=True)
+    allsets = [f"data.root={tree(out, size)}", *COMMON, *size["sets"], *sets]
+    argv = ["train", "--config", os.path.join(REPO, size["config"]), "--run-dir", d, *extra]
+    for s in allsets:
+        argv += ["--set", s]
+    code, text, peak = r.pdcast(*argv)
+    if code != 0:
+        raise Stop(f"train {name}", f"exit {code}: {last_error(text)}")
+    if not keep:
+        drop_checkpoints(d)
+    return metrics(d), peak, text
+
+
+def drop_checkpoints(d):
+    for f in os.listdir(d):
+        if f.startswith("step-") and f.endswith(".safetensors"):
+            os.remove(os.path.join(d, f))
+
+
+def metrics(d):
+    p = os.path.join(d, "metrics.jsonl")
+    if not os.path.isfile(p):
+        return []
+    with open(p) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def last_error(text):
+    lines = [x for x in text.splitlines() if x.startswith("error:")]
+    return (lines[-1] if lines else text.strip()[-300:]).replace("|", "/")
+
+
+def ckpt(d, step):
+    return os.path.join(d, f"step-{step:08d}.safetensors")
+
+
+def values(rows):
+    return [[m["loss"], m["grad_norm"]] for m in rows]
+
+
+def rel(a, b):
+    """Largest relative difference between two [[loss, grad_norm], ...] lists."""
+    if len(a) != len(b) or not a:
+        return math.inf
+    return max(abs(x - y) / max(abs(y), 1e-12) for p, q in zip(a, b) for x, y in zip(p, q))
+
+
+def exact_runs(r, out, size, init, tag, sets_a, sets_b):
+    """Two 3-step runs from `init` with different sets: (values a, values b)."""
+    res = []
+    for suffix, sets in (("a", sets_a), ("b", sets_b)):
+        rows, _, _ = train(r, out, size, f"{tag}-{suffix}", [*EXACT, f"train.steps={STEPS}", *sets],
+                           ["--resume", init], keep=False)
+        res.append(values(rows))
+    return res
+
+
+def make_init(r, out, size, tag="init"):
+    train(r, out, size, tag, [*EXACT, "device=cpu"], ["--stop-at-step", "0"])
+    return ckpt(os.path.join(out, "runs", tag), 0)
+
+
+def reference_runs(r, size, out):
+    """The stored CPU reference: 3 steps at 1 thread, and the floor of 2 threads against it."""
+    code, text, _ = r.pdcast("gen-data", "kitti360", "--out", tree(out, size), *size["tree"])
+    if code != 0:
+        raise SystemExit(f"error: gen-data: {last_error(text)}")
+    init = make_init(r, out, size, f"ref-{size['name']}-init")
+    one, two = exact_runs(r, out, size, init, f"ref-{size['name']}", ["device=cpu", "threads=1"],
+                          ["device=cpu", "threads=2"])
+    return {"steps": one, "floor_threads": rel(two, one),
+            "made_by": "bash tools/gpu_check.sh --write-reference (GPU_CHECK_DEVICE=cpu)"}
+
+
+def dev_sets(ctx):
+    """The device runs: CUDA, or in the dry run the CPU at another thread count."""
+    return ["device=cuda"] if ctx.dev == "cuda" else ["device=cpu", "threads=2"]
+
+
+def doctor(ctx, rows):
+    code, text, _ = ctx.r.pdcast("doctor")
+    ctx.raw["doctor"] = text
+    facts = {}
+    for line in text.splitlines():
+        if ":" in line:
+            k, v = line.split(":", 1)
+            facts[k.strip()] = v.strip()
+    bf16 = facts.get("CPU bf16", "?")
+    if ctx.dev == "cuda":
+        q = subprocess.run(["nvidia-smi", "--query-gpu=name,compute_cap,driver_version",
+                            "--format=csv,noheader"], capture_output=True, text=True).stdout
+        name, cap, driver = ([x.strip() for x in q.splitlines()[0].split(",")] + ["?"] * 3)[:3]
+        ctx.device_name = name
+        bf16 = f"GPU compute capability {cap} ({'bf16' if cap >= '8' else 'no bf16'}), driver {driver}"
+    else:
+        ctx.device_name = "CPU (dry run)"
+    ok = code == 0 and (ctx.dev == "cpu" or facts.get("CUDA available") == "true")
+    got = (f"libtorch {facts.get('libtorch version', '?')}; libtorch_cuda.so "
+           f"{facts.get('libtorch_cuda.so', '?')}; CUDA {facts.get('CUDA available', '?')}, "
+           f"{facts.get('CUDA devices', '?')} device(s); cuDNN {facts.get('cuDNN', '?')}; {bf16}")
+    rows.append(row("pdcast doctor: device, CUDA, cuDNN, bf16", "ok" if ok else "FAIL", got, "exit 0"))
+
+
+def data(ctx, rows):
+    made = []
+    for size in {s["name"]: s for s in ctx.sizes.values() if s["name"] != "tiny" or ctx.dev == "cpu"}.values():
+        code, text, _ = ctx.r.pdcast("gen-data", "kitti360", "--out", tree(ctx.out, size), *size["tree"])
+        if code != 0:
+            raise Stop(f"gen-data {size['name']}", f"exit {code}: {last_error(text)}")
+        made.append(f"{size['name']} ({size['tree'][-3]}×{size['tree'][-5]})")
+    rows.append(row("synthetic trees (pdcast gen-data kitti360)", "ok", ", ".join(made), ""))
+
+
+def correctness(ctx, rows):
+    size = ctx.sizes["smoke"]
+    r, out = ctx.r, ctx.out
+    ctx.init = init = make_init(r, out, size)
+    tf = ["cudnn.tf32=false"]
+    det, bench = exact_runs(r, out, size, init, "floor", [*dev_sets(ctx), "cudnn.mode=deterministic", *tf],
+                            [*dev_sets(ctx), "cudnn.mode=benchmark", *tf])
+    cpu_rows, _, _ = train(r, out, size, "cpu", [*EXACT, f"train.steps={STEPS}", "device=cpu",
+                                                 "threads=1"], ["--resume", init])
+    cpu = values(cpu_rows)
+    ctx.trained = ckpt(ctx.run_dir("cpu"), STEPS)
+    ref = ctx.ref[size["ref"]]
+    floor_dev, floor_cpu = rel(bench, det), ref["floor_threads"]
+    tol = FACTOR * max(floor_dev, floor_cpu, 1e-7)
+    d_dev, d_ref = rel(cpu, det), rel(cpu, ref["steps"])
+    ctx.raw["correctness"] = {"cpu": cpu, "deterministic": det, "benchmark": bench,
+                              "reference": ref["steps"]}
+    bound = f"{FACTOR:g} × max(floors) = {tol:.1e}"
+    rows += [row(f"floor: {ctx.dev} cuDNN deterministic vs benchmark, TF32 off, {STEPS} steps "
+                f"(CPU floor, 2 vs 1 threads, stored: {floor_cpu:.1e})", "ok", f"{floor_dev:.1e}", "—"),
+            row(f"fp32 CPU vs {ctx.dev}: losses and gradient norm, {STEPS} steps, same init and batches",
+                "ok" if d_dev <= tol else "FAIL", f"{d_dev:.1e}", bound),
+            row(f"CPU vs stored CPU reference ({size['ref']})", "ok" if d_ref <= tol else "FAIL",
+                f"{d_ref:.1e}", bound)]
+    rows.append(eval_row(ctx, size))
+
+
+def flat(v, prefix=""):
+    if isinstance(v, dict):
+        return {k2: x for k, w in v.items() if k != "frames" for k2, x in flat(w, f"{prefix}{k}.").items()}
+    return {prefix[:-1]: float(v)} if isinstance(v, (int, float)) and not isinstance(v, bool) else {}
+
+
+def eval_row(ctx, size):
+    scores = []
+    for dev in ("cpu", ctx.dev):
+        o = ctx.run_dir(f"eval-{dev}-{len(scores)}")
+        code, text, _ = ctx.r.pdcast("eval", "--config", os.path.join(REPO, size["config"]),
+                                     "--checkpoint", ctx.trained, "--device", dev, "--out", o,
+                                     "--limit", str(size["eval_limit"]),
+                                     *sum((["--set", s] for s in [f"data.root={tree(ctx.out, size)}",
+                                                                   *size["sets"]]), []))
+        if code != 0:
+            raise Stop(f"eval on {dev}", f"exit {code}: {last_error(text)}")
+        with open(os.path.join(o, "metrics.json")) as f:
+            scores.append(flat(json.load(f)))
+    a, b = scores
+    keys = [k for k in a if k in b and "horizons" in k]
+    worst = max(keys, key=lambda k: abs(a[k] - b[k])) if keys else None
+    d = abs(a[worst] - b[worst]) if worst else math.inf
+    return row(f"eval scores of one checkpoint, CPU vs {ctx.dev} ({len(keys)} numbers)",
+               "ok" if d <= EVAL_BOUND else "FAIL", f"{d:.3f} pp ({worst})", f"{EVAL_BOUND} pp")
+
+
+def bf16(ctx, rows):
+    size = ctx.sizes["smoke"]
+    init = ctx.init or make_init(ctx.r, ctx.out, size)
+    n = size["bf16_steps"]
+    runs = {}
+    for prec in ("fp32", "bf16"):
+        rows, _, _ = train(ctx.r, ctx.out, size, f"sbn-{prec}",
+                           [*dev_sets(ctx), f"precision={prec}", "train.sync_batchnorm=true",
+                            f"train.steps={n}"], ["--resume", init], keep=prec == "bf16")
+        runs[prec] = [m["loss"] for m in rows]
+    ctx.raw["bf16"] = runs
+    lo, hi = runs["fp32"][n // 2:], runs["bf16"][n // 2:]
+    finite = sum(math.isfinite(x) for x in runs["bf16"])
+    band = max(lo) - min(lo) if lo else math.nan
+    d = abs(statistics.mean(hi) - statistics.mean(lo)) if hi and lo else math.inf
+    stats = sbn_buffers(ckpt(ctx.run_dir("sbn-bf16"), n))
+    rows += [row(f"bf16 autocast {n} steps: finite losses", "ok" if finite == n else "FAIL",
+                f"{finite}/{n}", f"{n}/{n}"),
+            row(f"bf16 loss vs fp32, mean of steps {n // 2 + 1}-{n}", "ok" if d <= band else "FAIL",
+                f"{d:.4f}", f"fp32's own range there, {band:.4f}"),
+            row("SyncBatchNorm running statistics after bf16 steps: fp32 and finite",
+                "ok" if stats[0] == stats[1] > 0 else "FAIL", f"{stats[0]}/{stats[1]}", "all")]
+
+
+def sbn_buffers(path):
+    """(fp32 and finite, all) BatchNorm running statistics in a checkpoint."""
+    import torch
+    from reference.pdcast import read_safetensors_plain
+
+    tensors, _ = read_safetensors_plain(path)
+    bn = {k: v for k, v in tensors.items() if k.endswith(("running_mean", "running_var"))}
+    good = sum(v.dtype == torch.float32 and bool(torch.isfinite(v).all()) for v in bn.values())
+    return good, len(bn)
+
+
+def speed(ctx, rows):
+    paper = ctx.sizes["paper"]
+    plan = [(ctx.sizes["smoke"], ctx.sizes["smoke"]["batch"]), (paper, 1)]
+    for size, b in dict(((s["name"], b), (s, b)) for s, b in plan).values():  # once each
+        for p in ("fp32", "bf16"):
+            rows.append(speed_or_fail(ctx, size, b, p))
+    for b in paper["probe"]:  # the largest power of two that fits, up to 8
+        r = speed_or_fail(ctx, paper, b, "fp32")
+        if "out of memory" in r["measured"].lower():
+            continue  # passed over; the next smaller batch is tried
+        rows += [r, speed_or_fail(ctx, paper, b, "bf16")]
+        break
+
+
+def speed_or_fail(ctx, size, b, prec):
+    try:
+        return speed_row(ctx, size, b, prec)
+    except Stop as e:
+        return row(f"speed {size['name']} batch {b} {prec}", "FAIL", e.measured, "")
+
+
+def speed_row(ctx, size, b, prec):
+    t0 = time.monotonic()
+    name = f"speed-{size['name']}-b{b}-{prec}"
+    d = ctx.run_dir(name)
+    n = size["speed_steps"]
+    rows, peak, _ = train(ctx.r, ctx.out, size, name,
+                          [*([] if ctx.dev == "cuda" else ["threads=2"]), f"device={ctx.dev}",
+                           f"precision={prec}", f"data.batch_size={b}", f"train.steps={n}"],
+                          ["--dump-batch", os.path.join(ctx.out, "runs", name + ".batch.safetensors")])
+    sps = statistics.median(m["samples_per_s"] for m in rows[1:] or rows)
+    os.replace(os.path.join(ctx.out, "runs", name + ".batch.safetensors"),
+               os.path.join(d, "batch.safetensors"))
+    argv = [ctx.r.python, os.path.join(REPO, "tools/reference/pdcast.py"), "bench", "--dir", d,
+            "--device", ctx.dev, "--steps", str(size["peer_steps"]), "--warmup", "1"]
+    code, text, ppeak = ctx.r.run(argv + (["--bf16"] if prec == "bf16" else []) +
+                                  ([] if ctx.dev == "cuda" else ["--threads", "2"]))
+    drop_checkpoints(d)
+    line = next((x for x in reversed(text.splitlines()) if x.startswith("{")), None)
+    ctx.raw[name] = {"pdcast_samples_per_s": sps, "pdcast_peak_mib": peak, "peer": line}
+    unit = "GPU MiB (nvidia-smi)" if ctx.dev == "cuda" else "RSS MiB"
+    got = f"pdcast {sps:.2f} samples/s, {peak:.0f} {unit}"
+    if code != 0 or line is None:
+        return row(f"speed {size['name']} batch {b} {prec}", "FAIL",
+                   got + f"; peer failed: {last_error(text)}", "", time.monotonic() - t0)
+    p = json.loads(line)
+    alloc = p.get("max_memory_allocated")
+    got += (f"; peer {p['samples_per_s']:.2f} samples/s, {ppeak:.0f} {unit}"
+            + (f" (allocated {alloc / 2**20:.0f} MiB)" if alloc else "")
+            + f"; pdcast/peer: speed {sps / p['samples_per_s']:.2f}×, memory "
+            + (f"{peak / ppeak:.2f}×" if ppeak else "?"))
+    return row(f"speed {size['name']} batch {b} {prec}", "ok", got, "", time.monotonic() - t0)
+
+
+def export(ctx, rows):
+    d = ctx.run_dir("export")
+    os.makedirs(d, exist_ok=True)
+    model, example = os.path.join(d, "model.pt"), os.path.join(d, "example.pt")
+    code, text, _ = ctx.r.pdcast("export", "--checkpoint", ctx.trained, "--format", "torchscript",
+                                 "--out", model, "--example", example, "--set", f"device={ctx.dev}")
+    if code != 0:
+        raise Stop("export TorchScript", f"exit {code}: {last_error(text)}")
+    code, text, _ = ctx.r.run([ctx.r.python, "-c", JIT_CHECK, model, example, ctx.dev])
+    if code != 0:
+        raise Stop("torch.jit.load", f"exit {code}: {text.strip()[-300:]}")
+    d_max = float(text.split()[-1])
+    rows.append(row(f"TorchScript traced on {ctx.dev}, torch.jit.load there, vs the eager Rust forward",
+                    "ok" if d_max <= EXPORT_BOUND else "FAIL", f"{d_max:.1e}", f"{EXPORT_BOUND:g}"))
+
+
+# the module's output on the example input against the eager Rust output: the largest |Δ|
+JIT_CHECK = """
+import sys, torch
+model, example, dev = sys.argv[1:]
+ex = dict(torch.jit.load(example, map_location="cpu").named_parameters())
+m = torch.jit.load(model, map_location=dev)
+with torch.no_grad():
+    y = m(ex["input"].to(dev)).cpu()
+print("max_abs_diff", float((y - ex["output"]).abs().max()))
+"""
+
+
+def nccl(ctx, rows):
+    rows.append(one_rank(ctx))
+    rows.append(dead_rank(ctx))
+
+
+def rank_argv(ctx, name, steps, extra_sets):
+    size = ctx.sizes["smoke"]
+    d = ctx.run_dir(name)
+    subprocess.run(["rm", "-rf", d], check=True)
+    argv = [ctx.r.bin, "train", "--config", os.path.join(REPO, size["config"]), "--run-dir", d]
+    for s in [f"data.root={tree(ctx.out, size)}", *COMMON, *size["sets"], f"device={ctx.dev}",
+              f"train.steps={steps}", "train.sync_batchnorm=true",
+              "train.distributed.timeout_s=20", *extra_sets]:
+        argv += ["--set", s]
+    return argv, d
+
+
+def one_rank(ctx):
+    argv, _ = rank_argv(ctx, "torchrun-1", 2, ["train.distributed.single_rank=true"])
+    t0 = time.monotonic()
+    code, text, _ = ctx.r.run([ctx.r.python, "-m", "torch.distributed.run", "--standalone",
+                               "--nproc-per-node", "1", "--no-python", *argv])
+    backend = next((x.split("backend")[-1].strip() for x in text.splitlines()
+                    if x.startswith("process group:")), None)
+    want = "nccl" if ctx.dev == "cuda" else "gloo"
+    result = "ok" if code == 0 and backend == want else ("limit" if code == 0 and backend else "FAIL")
+    got = (f"exit {code}, backend {backend}" + ("" if code == 0 else f": {last_error(text)}")
+           + (" (this binary was built without NCCL: gloo carried the CUDA tensors)"
+              if result == "limit" else ""))
+    return row("torchrun --nproc-per-node 1: a one-process group, SyncBatchNorm steps", result,
+               got, f"exit 0, backend {want}", time.monotonic() - t0)
+
+
+def dead_rank(ctx):
+    """Two ranks on one device; rank 1 is killed after rank 0's first step."""
+    t0 = time.monotonic()
+    argv, d0 = rank_argv(ctx, "dead-rank", 200, [])
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    procs = []
+    for rank in (0, 1):
+        env = dict(os.environ, RANK=str(rank), LOCAL_RANK="0", WORLD_SIZE="2",
+                   LOCAL_WORLD_SIZE="2", MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+        log = open(os.path.join(ctx.out, "runs", f"dead-rank-{rank}.log"), "w+")
+        procs.append((subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT), log))
+    deadline = min(ctx.r.deadline, time.monotonic() + 50)
+    while time.monotonic() < deadline and not metrics(d0) and all(p.poll() is None for p, _ in procs):
+        time.sleep(0.1)
+    killed = procs[1][0].poll() is None and bool(metrics(d0))
+    procs[1][0].kill()
+    try:
+        code = procs[0][0].wait(timeout=max(deadline - time.monotonic(), 1))
+    except subprocess.TimeoutExpired:
+        procs[0][0].kill()
+        code = None
+    for p, log in procs:
+        p.wait()
+        log.seek(0)
+    text = procs[0][1].read()
+    err = last_error(text)
+    if killed and code == 2 and "rank 1" in err:
+        result = "ok"
+    elif not killed and ctx.dev == "cuda":
+        result = "limit"  # NCCL may refuse two ranks on one GPU: said in `measured`
+    else:
+        result = "FAIL"
+    got = f"rank 1 {'killed after step 1' if killed else 'never reached step 1'}; rank 0 exit {code}: {err}"
+    return row("a rank dies (2 processes on one device): rank 0 stops with an error naming it",
+               result, got, "exit 2, `rank 1` named", time.monotonic() - t0)
+
+
+PARTS = [("doctor", doctor), ("data", data), ("correctness", correctness), ("bf16", bf16),
+         ("speed", speed), ("export", export), ("nccl", nccl)]
