@@ -57,9 +57,9 @@ fn dry_run_every_part_holds() {
             assert_eq!(r["result"], "ok", "{part}: {r}\n{table}");
         }
     }
-    // CPU against CPU at another thread count: measured, and not trivially zero everywhere
+    // the dry run's speed row: the largest-batch probe (batch 2) at bf16, beside the peer
     let speed = raw["speed"]["rows"].as_array().unwrap();
-    assert_eq!(speed.len(), 4, "{table}");
+    assert_eq!(speed.len(), 1, "{table}");
 }
 
 #[test]

@@ -53,7 +53,7 @@ class Runner:
         full_env = dict(os.environ, **(env or {}))
         p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=full_env,
                              start_new_session=True)
-        text, peak, t0, last_smi = [], 0.0, time.monotonic(), 0.0
+        text, peak, t0, last_smi, cpu = [], 0.0, time.monotonic(), 0.0, float("nan")
         os.set_blocking(p.stdout.fileno(), False)
         while True:
             chunk = p.stdout.read()
@@ -62,6 +62,7 @@ class Runner:
             pid, status, ru = os.wait4(p.pid, os.WNOHANG)
             if pid:
                 code = os.waitstatus_to_exitcode(status)
+                cpu = ru.ru_utime + ru.ru_stime
                 if not self.gpu:
                     peak = ru.ru_maxrss / 1024.0
                 break
@@ -77,7 +78,7 @@ class Runner:
         if rest:
             text.append(rest)
         out = b"".join(text).decode(errors="replace")
-        self.log.write(out[-4000:] + f"\n[exit {code}, {time.monotonic() - t0:.1f} s]\n")
+        self.log.write(out[-4000:] + f"\n[exit {code}, {time.monotonic() - t0:.1f} s, CPU {cpu:.1f} s]\n")
         return code, out, peak
 
     def pdcast(self, *argv, **kw):

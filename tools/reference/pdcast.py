@@ -1002,11 +1002,13 @@ def bench(args) -> int:
     peak = torch.cuda.max_memory_allocated(device) if device.type == "cuda" else None
     # one more step under torch's FLOP counter: forward + PoseNet + losses + backward (matmuls and
     # convolutions, the arithmetic that dominates; elementwise ops are not counted)
-    from torch.utils.flop_counter import FlopCounterMode
-    counter = FlopCounterMode(display=False)
-    with counter:
-        train_step(task, cfg, batch, opt, noise, [], device, args.bf16)
-    flops = counter.get_total_flops()
+    flops = None
+    if not args.no_flops:
+        from torch.utils.flop_counter import FlopCounterMode
+        counter = FlopCounterMode(display=False)
+        with counter:
+            train_step(task, cfg, batch, opt, noise, [], device, args.bf16)
+        flops = counter.get_total_flops()
     t = times[args.warmup:]
     n = max(len(t), 1)
     fwd, loss, bwd, step = (sum(x[i] for x in t) / n for i in range(4))
@@ -1058,6 +1060,7 @@ def main() -> int:
     b.add_argument("--warmup", type=int, default=1)
     b.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     b.add_argument("--bf16", action="store_true", help="forward and losses under bf16 autocast")
+    b.add_argument("--no-flops", action="store_true", help="skip the FLOP-counting extra step")
     c = sub.add_parser("load", help="load a pdcast checkpoint strictly and count parameters")
     c.add_argument("--checkpoint", required=True)
     a = ap.parse_args()
