@@ -1,6 +1,6 @@
 //! `make gpu-check` cannot rot before a GPU is at hand (issue 46): its dry run,
 //! `GPU_CHECK_DEVICE=cpu bash tools/gpu_check.sh`, runs every part at a tiny size (the CUDA runs
-//! made on the CPU at another thread count, gloo for NCCL) and every row must hold; without a
+//! are the CPU runs themselves, gloo for NCCL) and every row must hold; without a
 //! GPU and without the flag the script says so and exits 0. docs/benchmarks.md, "gpu-check".
 mod common;
 use common::*;

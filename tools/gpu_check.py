@@ -6,8 +6,8 @@ needs neither cargo nor the build's venv.
 
     GPU_CHECK_DEVICE=cuda|cpu python3 tools/gpu_check.py [--out out/gpu-check] [--write-reference]
 
-`cpu` is the dry run of `make test`: the same parts at a tiny size, the CUDA runs made on the
-CPU (at another thread count), gloo for NCCL. `--write-reference` writes the stored CPU
+`cpu` is the dry run of `make test`: the same parts at a tiny size, the CUDA runs being the CPU
+runs themselves (run once, read twice), gloo for NCCL. `--write-reference` writes the stored CPU
 reference, tools/gpu_check_reference.json, and nothing else.
 """
 from __future__ import annotations
