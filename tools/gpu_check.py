@@ -22,6 +22,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
+import gpu_check_common as common  # noqa: E402  sizes, runs, the reference
 import gpu_check_parts as parts  # noqa: E402  the parts, one function each
 
 REFERENCE = os.path.join(HERE, "gpu_check_reference.json")
@@ -120,12 +121,12 @@ def main() -> int:
         return 2
     os.makedirs(a.out, exist_ok=True)
     r = Runner(a, a.out)
-    sizes = parts.sizes(a.device)
+    sizes = common.sizes(a.device)
     if a.write_reference:
         r.deadline = time.monotonic() + 1800
         # the smoke size the GPU run compares against, and the dry run's tiny one
-        want = {"tiny": sizes["tiny"], "smoke": parts.sizes("cuda")["smoke"]}
-        ref = {name: parts.reference_runs(r, s, a.out) for name, s in want.items()}
+        want = {"tiny": sizes["tiny"], "smoke": common.sizes("cuda")["smoke"]}
+        ref = {name: common.reference_runs(r, s, a.out) for name, s in want.items()}
         with open(REFERENCE + ".tmp", "w") as f:
             json.dump(ref, f, indent=1)
         os.replace(REFERENCE + ".tmp", REFERENCE)
@@ -133,7 +134,7 @@ def main() -> int:
         return 0
     with open(REFERENCE) as f:
         reference = json.load(f)
-    ctx = parts.Context(r, a.device, sizes, reference, a.out)
+    ctx = common.Context(r, a.device, sizes, reference, a.out)
     rows, raw, t_all = [], {}, time.monotonic()
     for name, fn in parts.PARTS:
         t0 = time.monotonic()
@@ -141,26 +142,31 @@ def main() -> int:
         got = []
         try:
             fn(ctx, got)
-        except parts.Stop as e:  # the part could not go on (a command failed or timed out)
-            got.append(parts.row(str(e.check), "FAIL", e.measured, ""))
+        except common.Stop as e:  # the part could not go on (a command failed or timed out)
+            got.append(common.row(str(e.check), "FAIL", e.measured, ""))
         dt = time.monotonic() - t0
         for g in got:
             g.update(part=name, s=g.get("s"))
         rows += got
         raw[name] = {"seconds": dt, "limit_s": LIMITS[name], "rows": got}
         print(f"gpu-check: {name}: {dt:.1f} s", file=sys.stderr)
-    raw["runs"] = ctx.raw
-    raw["total_s"] = time.monotonic() - t_all
-    times = ", ".join(f"{n} {raw[n]['seconds']:.0f} s" for n, _ in parts.PARTS)
+        # after every part, so that an outer time limit still leaves the parts done so far
+        raw["runs"], raw["total_s"] = ctx.raw, time.monotonic() - t_all
+        md = write(a, ctx, rows, raw)
+    print(md)
+    return 1 if any(x["result"] == "FAIL" for x in rows) else 0
+
+
+def write(a, ctx, rows, raw):
+    """table.md and results.json under --out (each through a temporary name); the table text."""
+    times = ", ".join(f"{n} {raw[n]['seconds']:.0f} s" for n, _ in parts.PARTS if n in raw)
     md = (f"gpu-check on {ctx.device_name} ({a.device}), {raw['total_s']:.0f} s in all ({times})\n\n"
           + table(rows))
     for fname, text in (("table.md", md), ("results.json", json.dumps(raw, indent=1))):
         with open(os.path.join(a.out, fname + ".tmp"), "w") as f:
             f.write(text)
         os.replace(os.path.join(a.out, fname + ".tmp"), os.path.join(a.out, fname))
-    print(md)
-    return 1 if any(x["result"] == "FAIL" for x in rows) else 0
-
+    return md
 
 if __name__ == "__main__":
     sys.exit(main())
