@@ -12,7 +12,7 @@ use crate::data::labels::LabelSet;
 use crate::loss::{
     bootstrapped_cross_entropy, center_loss, multiscale_photometric_loss_grouped, offset_loss,
     supervised_depth_loss, InstanceReduction, LossConfig, Losses, PhotometricImages,
-    PhotometricInputs, PoseSource,
+    PhotometricInputs, PhotometricLosses, PoseSource,
 };
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::pose::{transformation_from_parameters, PoseInput, PoseNet};
@@ -387,6 +387,19 @@ impl ForecastTask {
         poses: &[Vec<Tensor>],
         noise: Option<&[Tensor]>,
     ) -> Result<(Tensor, Tensor)> {
+        let pl = self.photometric_losses(batch, ks, disps, poses, noise)?;
+        Ok((pl.photo, pl.smooth))
+    }
+
+    /// [`Self::photometric_terms`] with the auto-mask's selection per scale.
+    pub fn photometric_losses(
+        &self,
+        batch: &Batch,
+        ks: &[usize],
+        disps: &[&[Tensor]],
+        poses: &[Vec<Tensor>],
+        noise: Option<&[Tensor]>,
+    ) -> Result<PhotometricLosses> {
         let (min_d, max_d) = self.model.depth_range();
         let clean = self.loss.photometric_images == PhotometricImages::Clean;
         let frames = if clean { batch.clean() } else { &batch.frames };
@@ -438,8 +451,7 @@ impl ForecastTask {
             min_depth: min_d,
             max_depth: max_d,
         };
-        let pl = multiscale_photometric_loss_grouped(&inp, &self.loss.photometric, noise, g)?;
-        Ok((pl.photo, pl.smooth))
+        multiscale_photometric_loss_grouped(&inp, &self.loss.photometric, noise, g)
     }
 
     /// The model's outputs for every horizon of `batch` (its frames chosen by [`model_frames`]).
@@ -475,6 +487,7 @@ impl ForecastTask {
         let zero = || Tensor::zeros([], (Kind::Float, dev));
         // per horizon index: photometric and smoothness terms (None: no sources / not used)
         let mut photo_k: Vec<Option<(Tensor, Tensor)>> = (0..nk).map(|_| None).collect();
+        let (mut shares, mut share_n) = (Vec::new(), 0usize);
         if w.photo + w.smooth > 0.0 {
             let poses = match self.loss.photometric.poses {
                 PoseSource::Posenet => self.poses(batch, train),
@@ -492,7 +505,14 @@ impl ForecastTask {
                     .iter()
                     .map(|&k| out[&batch.targets[k].horizon].disp.as_slice())
                     .collect();
-                let (p, sm) = self.photometric_terms(batch, &ks, &disps, &poses, None)?;
+                let pl = self.photometric_losses(batch, &ks, &disps, &poses, None)?;
+                // the share of full-resolution pixels where a warped source beat the identity
+                let warped = pl.identity_selection[0]
+                    .to_kind(Kind::Float)
+                    .mean(Kind::Float);
+                shares.push(warped * ks.len() as f64);
+                share_n += ks.len();
+                let (p, sm) = (pl.photo, pl.smooth);
                 for (j, &k) in ks.iter().enumerate() {
                     photo_k[k] = Some((p.get(j as i64), sm.get(j as i64)));
                 }
@@ -554,6 +574,10 @@ impl ForecastTask {
         ];
         if w.supervised_depth_on() {
             terms.push(("loss_depth".to_string(), dep.get(dev)));
+        }
+        if share_n > 0 {
+            let sum = shares.into_iter().fold(zero(), |a, b| a + b);
+            terms.push(("automask_warped".to_string(), sum / share_n as f64));
         }
         if w.photo + w.smooth > 0.0 || w.supervised_depth_on() {
             terms.push(("depth_spread".to_string(), depth_spread(out, min_d, max_d)));
