@@ -131,6 +131,28 @@ pub fn load_checkpoint_task(path: &Path, overrides: &[String]) -> Result<(Config
     Ok((cfg, task))
 }
 
+/// The rule of a command that takes its model from `checkpoint` while its `--config` (with
+/// `sets`) names another (docs/formats.md, "Errors"): a warning, not a refusal, since one data
+/// config serves the checkpoints of every model (`eval`'s table rows). A config without a
+/// `model` section names none.
+pub fn warn_unused_model(
+    config: &Path,
+    sets: &[String],
+    ckpt_model: &str,
+    checkpoint: &Path,
+) -> Result<()> {
+    match crate::config::named_model(config, sets)? {
+        Some(named) if named != ckpt_model => eprintln!(
+            "warning: the checkpoint holds {ckpt_model}; the config's model section ({named}) is \
+             not used ({} with {})",
+            config.display(),
+            checkpoint.display()
+        ),
+        _ => {}
+    }
+    Ok(())
+}
+
 /// Build the model and dataset a config describes and train it.
 pub fn train(cfg: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
     let task = build_task_on(cfg, opts.dist.as_ref().map_or(0, |d| d.local_rank))?;

@@ -122,11 +122,18 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// [`atomic_write`] that may replace a checkpoint: the trainer's own writes.
 pub fn atomic_write_checkpoint(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_through(&temp_path(path), path, bytes)
+    write_through(&temp_path(path), path, write_bytes(bytes))
+}
+
+/// [`atomic_write`] for writers that take a file name (TorchScript's `save`): `write` fills the
+/// temporary file it is given, which is then synced and renamed onto `path`.
+pub fn atomic_write_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    refuse_checkpoint(path)?;
+    write_through(&temp_path(path), path, write)
 }
 
 /// [`atomic_write`] through a temporary name unique to the call (`.<name>.<n>.tmp-<pid>`, still
-/// the pattern [`crate::train::interrupt::temp_owner`] reads): for files that several threads of
+/// the pattern [`crate::temps::temp_owner`] reads): for files that several threads of
 /// one process may write at once, such as the loaders' caches.
 pub fn atomic_write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
     refuse_checkpoint(path)?;
@@ -134,19 +141,26 @@ pub fn atomic_write_shared(path: &Path, bytes: &[u8]) -> Result<()> {
     let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut numbered = path.as_os_str().to_owned();
     numbered.push(format!(".{n}"));
-    write_through(&temp_path(Path::new(&numbered)), path, bytes)
+    write_through(&temp_path(Path::new(&numbered)), path, write_bytes(bytes))
 }
 
-/// Write `bytes` to `tmp`, fsync, rename onto `path`, fsync the folder; `tmp` removed on failure.
-fn write_through(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
+/// A writer of `bytes` for [`write_through`].
+fn write_bytes(bytes: &[u8]) -> impl FnOnce(&Path) -> Result<()> + '_ {
+    move |tmp| {
+        std::fs::File::create(tmp)?.write_all(bytes)?;
+        Ok(())
+    }
+}
+
+/// The one atomic-write path: `write` fills `tmp`, then fsync, rename onto `path`, fsync of the
+/// folder; `tmp` removed on failure.
+fn write_through(tmp: &Path, path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating directory {}", dir.display()))?;
     }
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let res = write(tmp).and_then(|()| {
+        std::fs::File::open(tmp)?.sync_all()?;
         std::fs::rename(tmp, path)?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             // fsync of the directory makes the rename durable; not all filesystems allow it
@@ -155,7 +169,7 @@ fn write_through(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
             }
         }
         Ok(())
-    })();
+    });
     if res.is_err() {
         let _ = std::fs::remove_file(tmp);
     }
@@ -210,7 +224,7 @@ mod tests {
         let probe = temp_path(&p.with_file_name("cache.bin.7"));
         let name = probe.file_name().unwrap().to_string_lossy().into_owned();
         assert_eq!(
-            crate::train::interrupt::temp_owner(&name),
+            crate::temps::temp_owner(&name),
             Some(std::process::id() as i32)
         );
         std::fs::remove_dir_all(&dir).unwrap();

@@ -19,7 +19,7 @@ use crate::metrics::report::{markdown_with, Layout};
 use crate::metrics::score::encode_rgb8;
 use crate::metrics::EvalSample;
 use crate::model::task::FrameInput;
-use crate::run::load_checkpoint_task;
+use crate::run::{load_checkpoint_task, warn_unused_model};
 use crate::util::atomic_write;
 use crate::viz::{labelled_grid, to_picture};
 use anyhow::{bail, Context, Result};
@@ -150,12 +150,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     });
     // before any evaluation: a folder that cannot be written is found now, not at the end
     crate::util::check_output_dir(&out).context("--out")?;
-    crate::train::interrupt::clean_output_dir(&out)?;
+    // one process per output folder, for the whole evaluation (docs/formats.md, "Errors")
+    let _lock = crate::dir_lock::lock_dir(&out)?;
+    crate::temps::clean_output_dir(&out)?;
     let several = args.checkpoint.len() > 1;
     let mut rows: Vec<Row> = Vec::new();
     for (k, ckpt) in args.checkpoint.iter().enumerate() {
         let device: Vec<String> = args.device.iter().map(|d| format!("device={d}")).collect();
         let (mut cfg, task) = load_checkpoint_task(ckpt, &device)?;
+        warn_unused_model(&args.config, &args.set, &cfg.model.name, ckpt)?;
         for (what, ours, theirs) in [(
             "data.label_set",
             data_cfg.data.label_set.name().to_string(),

@@ -79,6 +79,10 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         crate::util::check_output_file(o, &[&args.checkpoint])
             .with_context(|| format!("--out {}", args.out.display()))?;
     }
+    // one process per folder: the export's files are the folder's output (docs/formats.md)
+    let folder = export_folder(&args.out);
+    let _lock = crate::dir_lock::lock_dir(folder).context("--out")?;
+    crate::temps::clean_output_dir_flat(folder)?;
     let (cfg, mut task) = load_checkpoint_task(&args.checkpoint, &args.set)?;
     match args.format {
         ExportFormat::Safetensors => {
@@ -163,19 +167,10 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 (&encoder, &enc_path),
                 (&forecaster, &fc_path),
             ] {
-                crate::util::refuse_checkpoint(path)?;
-                let tmp = crate::util::temp_path(path);
-                let res = m
-                    .save(&tmp)
-                    .map_err(|e| anyhow!("saving TorchScript {}: {e}", path.display()))
-                    .and_then(|_| {
-                        std::fs::rename(&tmp, path)
-                            .with_context(|| format!("writing {}", path.display()))
-                    });
-                if res.is_err() {
-                    let _ = std::fs::remove_file(&tmp);
-                }
-                res?;
+                crate::util::atomic_write_with(path, |tmp| {
+                    m.save(tmp)
+                        .map_err(|e| anyhow!("saving TorchScript {}: {e}", path.display()))
+                })?;
             }
             if let (Some(path), Some(eager)) = (&args.example, &eager) {
                 write_example(path, &example, eager)?;
@@ -197,17 +192,18 @@ pub fn run(args: &ExportArgs) -> Result<()> {
 
 /// `input` and `output` through `Tensor::save_multi` (a TorchScript archive), via a temporary name.
 fn write_example(path: &Path, input: &Tensor, output: &Tensor) -> Result<()> {
-    let tmp = crate::util::temp_path(path);
     let (input, output) = (input.to(tch::Device::Cpu), output.to(tch::Device::Cpu));
-    let res = Tensor::save_multi(&[("input", &input), ("output", &output)], &tmp)
-        .map_err(|e| anyhow!("writing {}: {e}", path.display()))
-        .and_then(|_| {
-            std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
-        });
-    if res.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    res
+    crate::util::atomic_write_with(path, |tmp| {
+        Tensor::save_multi(&[("input", &input), ("output", &output)], tmp)
+            .map_err(|e| anyhow!("writing {}: {e}", path.display()))
+    })
+}
+
+/// The folder an export writes into and locks: that of `--out` (`.` for a bare file name).
+pub fn export_folder(out: &Path) -> &Path {
+    out.parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
 }
 
 /// Traces `f` on `inputs` into a module whose `forward` it becomes.

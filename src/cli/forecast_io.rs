@@ -8,7 +8,7 @@ use crate::data::labels::LabelSet;
 use crate::metrics::evaluate::Forecast;
 use crate::metrics::score::write_frame_pngs;
 use crate::model::task::FrameInput;
-use crate::run::load_checkpoint_task;
+use crate::run::{load_checkpoint_task, warn_unused_model};
 use crate::viz::Column;
 use anyhow::{bail, Context, Result};
 use std::collections::BTreeMap;
@@ -37,17 +37,22 @@ pub struct ForecastRunArgs {
     pub set: Vec<String>,
 }
 
+/// What [`load_forecaster`] gives `predict` / `stream`.
+pub(crate) struct Forecaster {
+    /// the feed config (`--config` with `--set` applied)
+    pub feed: Config,
+    pub post: PostProcessConfig,
+    /// the checkpoint's config
+    pub cfg: Config,
+    pub task: crate::model::task::ForecastTask,
+    /// the lock on `--out`, held until the command ends
+    pub lock: crate::dir_lock::DirLock,
+}
+
 /// Loads the checkpoint of `predict` / `stream`: the feed config (with `sets` applied), its
 /// post-processing and a model that forecasts from past frames (the Oracle, which reads the
-/// targets themselves, is refused).
-pub(crate) fn load_forecaster(
-    a: &ForecastRunArgs,
-) -> Result<(
-    Config,
-    PostProcessConfig,
-    Config,
-    crate::model::task::ForecastTask,
-)> {
+/// targets themselves, is refused); locks the output folder.
+pub(crate) fn load_forecaster(a: &ForecastRunArgs) -> Result<Forecaster> {
     let (config, checkpoint) = (&a.config, &a.checkpoint);
     let feed = Config::load(config, &a.set)?;
     feed.data.check_forecast_horizons()?;
@@ -55,8 +60,11 @@ pub(crate) fn load_forecaster(
         bail!("{}: no such checkpoint file", checkpoint.display());
     }
     crate::util::check_output_dir(&a.out).context("--out")?;
-    crate::train::interrupt::clean_output_dir(&a.out)?;
+    // one process per output folder, held by the caller to its end (docs/formats.md, "Errors")
+    let lock = crate::dir_lock::lock_dir(&a.out)?;
+    crate::temps::clean_output_dir(&a.out)?;
     let (cfg, task) = load_checkpoint_task(checkpoint, &[])?;
+    warn_unused_model(config, &a.set, &cfg.model.name, checkpoint)?;
     if task.model.input() == FrameInput::Targets {
         bail!(
             "{}: this model ({}) reads the target frames themselves, not past frames; it has \
@@ -70,7 +78,13 @@ pub(crate) fn load_forecaster(
         ..feed.postprocess
     };
     post.validate().context("--stuff-area")?;
-    Ok((feed, post, cfg, task))
+    Ok(Forecaster {
+        feed,
+        post,
+        cfg,
+        task,
+        lock,
+    })
 }
 
 /// One input image at feed size: `[3, H, W]` f32 in [0, 1], and its native (H, W).

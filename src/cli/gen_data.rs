@@ -59,6 +59,8 @@ impl GenDataArgs {
 
 pub fn run(args: &GenDataArgs) -> Result<()> {
     let req = args.request()?;
+    // the trees of killed runs into the same --out (their pid gone)
+    crate::temps::remove_stale_temp_trees(&req.out)?;
     let t0 = Instant::now();
     let s = generate(&req)?;
     println!(

@@ -7,6 +7,7 @@
 //! class legend; no GT rows, predict has no GT).
 use super::forecast_io::{
     check_same_size, load_forecaster, read_feed_frame, stem_of, write_horizons, ForecastRunArgs,
+    Forecaster,
 };
 use crate::metrics::evaluate::forecast;
 use crate::metrics::score::{encode_rgb8, DEPTH_SUFFIX, PANOPTIC_SUFFIX};
@@ -30,7 +31,13 @@ pub struct PredictArgs {
 
 pub fn run(args: &PredictArgs) -> Result<()> {
     let _g = tch::no_grad_guard();
-    let (feed, post, cfg, task) = load_forecaster(&args.run)?;
+    let Forecaster {
+        feed,
+        post,
+        cfg,
+        task,
+        lock: _lock,
+    } = load_forecaster(&args.run)?;
     let t = task.model.past_frames() as usize;
     if args.frames.len() < t {
         bail!(

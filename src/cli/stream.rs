@@ -13,7 +13,7 @@
 //! map and its GT depth next to the forecast of that frame.
 use super::forecast_io::{
     check_same_size, frame_name, load_forecaster, read_feed_frame, stem_of, write_horizons,
-    ForecastRunArgs,
+    ForecastRunArgs, Forecaster,
 };
 use crate::config::Config;
 use crate::data::batch::{collate, Batch};
@@ -173,7 +173,13 @@ fn pad_to_common(pics: &mut [Picture]) {
 
 pub fn run(args: &StreamArgs) -> Result<()> {
     let _g = tch::no_grad_guard();
-    let (feed, post, cfg, task) = load_forecaster(&args.run)?;
+    let Forecaster {
+        feed,
+        post,
+        cfg,
+        task,
+        lock: _lock,
+    } = load_forecaster(&args.run)?;
     let files = frame_files(&args.frames)?;
     let k = task.model.past_frames() as usize;
     if files.len() < k {

@@ -34,12 +34,6 @@ pub struct TrainArgs {
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     let mut cfg = Config::load(&args.config, &args.set)?;
-    // a torchrun worker (WORLD_SIZE > 1): meet the other ranks before anything else
-    let single = cfg.train.distributed.single_rank;
-    let dist = match DistEnv::from_env(single)? {
-        None => None,
-        Some(env) => Some(Arc::new(join(&mut cfg, &env)?)),
-    };
     let run_dir = args
         .run_dir
         .clone()
@@ -53,11 +47,21 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             bail!("--resume {}: no such checkpoint file", p.display());
         }
     }
-    // before the model and the data: a run directory that cannot be written fails now (rank 0
-    // alone writes it; a check by every rank would race with rank 0's writes)
-    if dist.as_ref().is_none_or(|pg| pg.rank == 0) {
-        crate::util::check_output_dir(&run_dir).context("--run-dir")?;
-    }
+    let env = DistEnv::from_env(cfg.train.distributed.single_rank)?;
+    // one process per run directory for the whole run (docs/formats.md, "Errors"); under
+    // torchrun rank 0 holds it, taken before the other ranks are met
+    let _lock = match env.as_ref().is_none_or(|e| e.rank == 0) {
+        true => {
+            crate::util::check_output_dir(&run_dir).context("--run-dir")?;
+            Some(crate::dir_lock::lock_dir(&run_dir)?)
+        }
+        false => None,
+    };
+    // a torchrun worker (WORLD_SIZE > 1): meet the other ranks
+    let dist = match env {
+        None => None,
+        Some(env) => Some(Arc::new(join(&mut cfg, &env)?)),
+    };
     if let Some(p) = &args.dump_batch {
         dump_first_batch(&cfg, p).context("--dump-batch")?;
     }

@@ -139,6 +139,23 @@ impl Config {
     }
 }
 
+/// The `model.name` the config file `path` (with `overrides`) sets, the default name when its
+/// `model` section gives none; `None` when it has no `model` section (a data-only config).
+pub fn named_model(path: &Path, overrides: &[String]) -> Result<Option<String>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading config {}", path.display()))?;
+    let mut value: Value = serde_yaml::from_str(&text)
+        .map_err(|e| anyhow!("config {}: invalid YAML: {e}", path.display()))?;
+    for o in overrides {
+        apply_override(&mut value, o).with_context(|| format!("config {}", path.display()))?;
+    }
+    Ok(value.get("model").map(|m| {
+        m.get("name")
+            .and_then(Value::as_str)
+            .map_or_else(|| ModelConfig::default().name, str::to_string)
+    }))
+}
+
 /// The dotted keys whose values differ between two YAML texts (a key only one side has counts);
 /// sorted. A text that does not parse differs as a whole (`<whole config>`).
 pub fn differing_keys(a: &str, b: &str) -> Vec<String> {

@@ -130,9 +130,13 @@ pub struct DepthCache {
 const MAGIC: &[u8; 8] = b"PDDEPTH1";
 
 impl DepthCache {
-    /// `None` disables caching.
-    pub fn new(dir: Option<PathBuf>) -> Self {
-        Self { dir }
+    /// `None` disables caching. The temporary files of killed writers in `dir` are removed
+    /// ([`crate::temps::remove_stale_temps`]; the entries of live ones stay).
+    pub fn new(dir: Option<PathBuf>) -> Result<Self> {
+        if let Some(d) = &dir {
+            crate::temps::remove_stale_temps(d).context("depth cache (data.cache_dir)")?;
+        }
+        Ok(Self { dir })
     }
 
     /// The depth map of `scan` under `proj`, from the cache when valid.
@@ -312,7 +316,7 @@ mod tests {
             rule: PixelRule::Kitti360,
             max_depth: 80.0,
         };
-        let cache = DepthCache::new(Some(dir.join("cache")));
+        let cache = DepthCache::new(Some(dir.join("cache"))).unwrap();
         let a = cache.depth(&scan, &proj).unwrap();
         let entries: Vec<_> = std::fs::read_dir(dir.join("cache"))
             .unwrap()
@@ -323,5 +327,12 @@ mod tests {
         std::fs::write(&entries[0], b"PDDEPTH1garbage").unwrap();
         assert_eq!(cache.depth(&scan, &proj).unwrap(), a);
         assert_eq!(a[3 * 8 + 4], 5.0);
+        // what a killed writer left goes when the cache is opened again
+        let stale = dir
+            .join("cache")
+            .join(format!(".x.depth.0.tmp-{}", 0x7fff_fff0));
+        std::fs::write(&stale, b"half").unwrap();
+        DepthCache::new(Some(dir.join("cache"))).unwrap();
+        assert!(!stale.exists() && entries[0].is_file());
     }
 }

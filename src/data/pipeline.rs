@@ -79,7 +79,7 @@ fn open_reader_with(
         labels: cfg.label_set,
         max_depth: cfg.max_depth,
         velodyne_x_depth: cfg.velodyne_x_depth,
-        cache: DepthCache::new(Some(cache_folder(&cfg.cache_dir, root, d.kind.name()))),
+        cache: DepthCache::new(Some(cache_folder(&cfg.cache_dir, root, d.kind.name())))?,
         sample_stride: d.sample_stride,
         entry_shift: match d.entry_frame {
             EntryFrame::Anchor => 0,

@@ -385,7 +385,7 @@ where
         .with_context(|| format!("creating run directory {}", run_dir.display()))?;
     let config_yaml = cfg.to_yaml();
     if lead {
-        let (files, bytes) = interrupt::remove_stale_temps(run_dir)?;
+        let (files, bytes) = crate::temps::remove_stale_temps(run_dir)?;
         if files > 0 {
             eprintln!(
                 "removed {files} stale temporary file(s) of killed runs from {} ({bytes} bytes freed)",
