@@ -299,11 +299,12 @@ fn with_config(args: &[String], cfg: &Path, extra: &[String]) -> Vec<String> {
     v
 }
 
-#[test]
-fn commands_killed_part_way_leave_the_previous_output_and_no_temporary_file() {
-    let d = tmpdir("killed");
+/// [`killed_part_way`] for `name` of [`out_commands`] into a fresh folder; `eval` and `predict`
+/// run C with a config that names the Oracle (warned, not refused: docs/formats.md), and `eval`
+/// C reads a LiDAR cache that holds what a killed writer left.
+fn command_killed_part_way(name: &str) {
+    let d = tmpdir(&format!("killed-{name}"));
     let smoke = smoke_cfg();
-    // the next eval names the Oracle in its config: warned, not refused (docs/formats.md)
     let oracle = d.join("oracle.yaml");
     let text = std::fs::read_to_string(&smoke).unwrap();
     std::fs::write(&oracle, text.replacen("name: pdcast", "name: oracle", 1)).unwrap();
@@ -311,34 +312,57 @@ fn commands_killed_part_way_leave_the_previous_output_and_no_temporary_file() {
     let stale = cache
         .join("depth/kitti360")
         .join(format!(".x.depth.0.tmp-{}", 0x7fff_fff0));
-    for (name, args) in out_commands(&d.join("out"), &smoke) {
-        let out = d.join(name);
-        let args: Vec<String> = args
-            .into_iter()
-            .map(|a| a.replace(&s(&d.join("out")), &s(&out)))
-            .collect();
-        let next = match name {
-            "eval" => {
-                // what a killed LiDAR-cache writer leaves goes with the next reader
-                std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
-                std::fs::write(&stale, b"half").unwrap();
-                let set = format!("data.cache_dir={}", s(&cache));
-                with_config(&args, &oracle, &["--set".into(), set])
-            }
-            "predict" => with_config(&args, &oracle, &[]),
-            _ => args.clone(),
-        };
-        let e = killed_part_way(name, &out, &args, &next);
-        let warning = "warning: the checkpoint holds pdcast; the config's model section \
-                       (oracle) is not used";
-        let warned = matches!(name, "eval" | "predict");
-        assert_eq!(e.contains(warning), warned, "{name}: {e}");
+    let out = d.join("out");
+    let (_, args) = out_commands(&out, &smoke)
+        .into_iter()
+        .find(|(n, _)| *n == name)
+        .unwrap();
+    let next = match name {
+        "eval" => {
+            std::fs::create_dir_all(stale.parent().unwrap()).unwrap();
+            std::fs::write(&stale, b"half").unwrap();
+            let set = format!("data.cache_dir={}", s(&cache));
+            with_config(&args, &oracle, &["--set".into(), set])
+        }
+        "predict" => with_config(&args, &oracle, &[]),
+        _ => args.clone(),
+    };
+    let e = killed_part_way(name, &out, &args, &next);
+    let warning = "warning: the checkpoint holds pdcast; the config's model section \
+                   (oracle) is not used";
+    let warned = matches!(name, "eval" | "predict");
+    assert_eq!(e.contains(warning), warned, "{name}: {e}");
+    if name == "eval" {
+        assert!(
+            !stale.exists(),
+            "the LiDAR cache's stale temporary file is left"
+        );
     }
-    assert!(
-        !stale.exists(),
-        "the LiDAR cache's stale temporary file is left"
-    );
+}
 
+#[test]
+fn eval_killed_part_way_then_warned_of_the_configs_model_and_the_lidar_cache_cleaned() {
+    command_killed_part_way("eval");
+}
+
+#[test]
+fn predict_killed_part_way_then_warned_of_the_configs_model() {
+    command_killed_part_way("predict");
+}
+
+#[test]
+fn stream_killed_part_way() {
+    command_killed_part_way("stream");
+}
+
+#[test]
+fn export_killed_part_way() {
+    command_killed_part_way("export");
+}
+
+#[test]
+fn gen_data_killed_part_way_leaves_no_tree_and_the_next_run_no_temporary() {
+    let d = tmpdir("killed-gen");
     // gen-data: the killed run leaves no tree at --out, the next one no <out>.tmp-<pid>
     let gen = |out: &Path| -> Vec<String> {
         [

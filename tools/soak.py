@@ -82,7 +82,7 @@ def summarize(out, steps):
     lines = [f"# Soak: {len(rows)} samples, last step {rows[-1][0] if rows else 0} of {steps}", ""]
     lines += ["| process | steps | reference (step, RSS MB) | max RSS after (MB) | growth | bound | fds | threads |",
               "|---|---|---|---:|---:|---|---|---|"]
-    ok = True
+    ok = None  # None: no process got past its warm-up, the bound is not evaluated
     for pid, seg in segments(rows).items():
         g = growth(seg)
         fds = f"{min(r[5] for r in seg)}–{max(r[5] for r in seg)}"
@@ -92,7 +92,7 @@ def summarize(out, steps):
             lines.append(f"| {pid} | {span} | (under {WARMUP} steps) | – | – | – | {fds} | {thr} |")
             continue
         within = g[3] <= BOUND
-        ok &= within
+        ok = within and ok is not False
         lines.append(f"| {pid} | {span} | {g[0]}, {g[1]:.1f} | {g[2]:.1f} | {100 * g[3]:+.2f} % | "
                      f"{'within' if within else 'OVER'} {100 * BOUND:.0f} % | {fds} | {thr} |")
     lines += ["", "| step | RSS MB | peak RSS MB | fds | threads |", "|---:|---:|---:|---:|---:|"]
@@ -107,6 +107,8 @@ def summarize(out, steps):
 
 
 def plot(out, rows):
+    if not rows:
+        return
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -177,11 +179,11 @@ def main():
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         if a.summary_only:
-            return 0 if summarize(out, a.steps) else 1
+            return 0 if summarize(out, a.steps) is not False else 1
         print(f"error: {out}: a soak is already running there", file=sys.stderr)
         return 2
     if a.summary_only:
-        return 0 if summarize(out, a.steps) else 1
+        return 0 if summarize(out, a.steps) is not False else 1
     shutil.copy2(a.bin, out / "pdcast.tmp")
     os.replace(out / "pdcast.tmp", out / "pdcast")
     run, samples, marker = out / "run", out / "samples.tsv", out / "sigterm.done"
@@ -196,8 +198,8 @@ def main():
             continue
         break
     ok = summarize(out, a.steps)
-    print(f"train exit {code}; summary {out / 'summary.md'}; memory {'within' if ok else 'OVER'} the bound",
-          flush=True)
+    verdict = {True: "within", False: "OVER", None: "not yet evaluated against"}[ok]
+    print(f"train exit {code}; summary {out / 'summary.md'}; memory {verdict} the bound", flush=True)
     return 0 if code == 0 and ok else 1
 
 
