@@ -18,7 +18,7 @@ NPROC ?= 1
 TORCHRUN := $(VENV)/bin/torchrun --standalone --nproc-per-node $(NPROC) --no-python
 RUN ?=
 
-.PHONY: setup build test test-isa test-one gpu-check gpu-bin demo train-kitti train-smoke smoke-data bench benchmark protocol-study depth-study lint fmt doctor
+.PHONY: setup build test test-isa test-one gpu-check gpu-bin demo train-kitti train-smoke smoke-data soak bench benchmark protocol-study depth-study lint fmt doctor
 
 setup: $(STAMP)
 
@@ -70,6 +70,18 @@ smoke-data: build $(SMOKE_DATA)/synthetic_manifest.json
 train-smoke: smoke-data
 	$(if $(RUN),,rm -rf checkpoints/smoke)
 	$(BIN) train --config configs/smoke.yaml --run-dir checkpoints/smoke $(if $(RUN),--resume auto,)
+
+# The smoke config trained for SOAK_STEPS steps in the background (nice 15), its resident memory,
+# open file descriptors and threads sampled every 50 steps, a SIGTERM + `--resume auto` half-way;
+# resumable: run it again after an interruption (docs/benchmarks.md, "Soak"). SOAK_SET="k=v ..."
+# adds --set overrides. Progress: $(SOAK_DIR)/soak.log; the curve: $(SOAK_DIR)/summary.md.
+SOAK_DIR ?= out/soak
+SOAK_STEPS ?= 2000
+SOAK_SET ?=
+soak: smoke-data
+	@mkdir -p $(SOAK_DIR)
+	nohup nice -n 15 $(VPY) tools/soak.py --bin $(BIN) --out $(SOAK_DIR) --steps $(SOAK_STEPS) $(foreach s,$(SOAK_SET),--set '$(s)') >> $(SOAK_DIR)/soak.log 2>&1 &
+	@echo "soak running in the background: $(SOAK_DIR)/soak.log; the curve: $(SOAK_DIR)/summary.md"
 
 SWIN_WEIGHTS ?= checkpoints/pretrained/swin_tiny.safetensors
 CODEPS_DECODERS ?= checkpoints/pretrained/codeps_decoders.safetensors

@@ -140,28 +140,38 @@ fn wait_for(secs: u64, mut cond: impl FnMut() -> bool) -> bool {
     true
 }
 
-/// Every file under `dir` (recursive) with its bytes.
-fn contents(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
+/// Every file under `dir` (recursive).
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = vec![];
     let mut todo = vec![dir.to_path_buf()];
     while let Some(d) = todo.pop() {
         for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            if e.file_type().unwrap().is_dir() {
-                todo.push(e.path());
-            } else if let Ok(b) = std::fs::read(e.path()) {
-                out.insert(e.path(), b);
+            match e.file_type().is_ok_and(|t| t.is_dir()) {
+                true => todo.push(e.path()),
+                false => out.push(e.path()),
             }
         }
     }
     out
 }
 
+/// Every file under `dir` with its bytes.
+fn contents(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    files(dir)
+        .into_iter()
+        .filter_map(|p| std::fs::read(&p).ok().map(|b| (p, b)))
+        .collect()
+}
+
 /// The temporary files (`.<name>.tmp-<pid>`) under `dir`, of `pid` when given.
 fn temps(dir: &Path, pid: Option<u32>) -> Vec<PathBuf> {
-    let tag = pid.map_or(".tmp-".to_string(), |p| format!(".tmp-{p}"));
-    contents(dir)
-        .into_keys()
-        .filter(|p| p.file_name().unwrap().to_string_lossy().contains(&tag))
+    files(dir)
+        .into_iter()
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            name.rsplit_once(".tmp-")
+                .is_some_and(|(_, w)| pid.is_none_or(|p| w == p.to_string()))
+        })
         .collect()
 }
 
@@ -259,9 +269,13 @@ fn killed_part_way(name: &str, out: &Path, args: &[String], next: &[String]) -> 
                 .spawn()
                 .unwrap();
             let pid = child.id();
-            let seen = wait_for(120, || {
-                !temps(out, Some(pid)).is_empty() || child.try_wait().unwrap().is_some()
-            });
+            // an output's temporary, not the probe of the folder check made before the lock
+            let writing = || {
+                let t = temps(out, Some(pid));
+                t.iter()
+                    .any(|p| !p.to_string_lossy().contains(".write-check.tmp-"))
+            };
+            let seen = wait_for(120, || writing() || child.try_wait().unwrap().is_some());
             assert!(seen, "{name}: B neither wrote nor ended");
             let lock = std::fs::read_to_string(&lock_file).unwrap_or_default();
             unsafe { libc::kill(pid as i32, libc::SIGKILL) };
