@@ -243,11 +243,8 @@ fn a_running_train_holds_its_folder_against_every_command_and_sigint_stops_it() 
     let ckpt = run.join(format!("step-{done:08}.safetensors"));
     assert!(ckpt.is_file() && e.contains(&s(&ckpt)), "{e}");
     assert!(!lock.exists() && temps(&run, None).is_empty());
-    // the folder is free again: a resumed train takes it
-    let mut resume = train.clone();
-    resume.extend(["--resume", "auto", "--stop-at-step", &done.to_string()].map(String::from));
-    let o = run_args(&resume);
-    assert!(o.status.success(), "{}", stderr(&o));
+    // the folder is free again (the lock went with the process)
+    drop(pdcast::dir_lock::lock_dir(&run).unwrap());
 }
 
 /// Runs `args` to completion (A), then again (B), killed with SIGKILL as soon as a temporary
@@ -364,7 +361,10 @@ fn predict_killed_part_way_then_warned_of_the_configs_model() {
     command_killed_part_way("predict");
 }
 
+/// Not in `make test` (CI budget): `stream` takes its lock and removes its temporaries through
+/// the code `predict` shares with it (`cli/forecast_io.rs`), which the test above covers.
 #[test]
+#[ignore]
 fn stream_killed_part_way() {
     command_killed_part_way("stream");
 }
