@@ -22,7 +22,7 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
    real weights convert to (cached like a download). `--decoders-from` picks the model behind the
    decoder and PoseNet files: `swin` (default, the simpler reading: the Swin model's adapter,
    decoders and PoseNet, so no model starts behind a random adapter) or `codeps` (the paper's
-   reading: the CoDEPS model's, a new adapter in front); docs/results.md, "Stage 0", says why;
+   reading: the CoDEPS model's, a new adapter in front); docs/results.md, variant `decoders_from_swin`, says why;
 3. per model of configs/bench/*.yaml (PDCast, CoDEPS(+), [Depth + PS](+), Oracle): its step-0
    initialisation (`pdcast train --stop-at-step 0`: the pretrained files loaded) and its
    fine-tuning run (`train.steps` × BENCH_SCALE steps, the same for every model); PDCast and the
@@ -632,8 +632,8 @@ class Bench:
         for c in self.commands_planned():
             if c not in seen:
                 seen.add(c)
-                # an eval's checkpoints on a line of their own, so no line passes 400 characters
-                at = c.find(" --checkpoint ") if c.startswith("pdcast eval ") else -1
+                # a long eval's checkpoints on a line of their own: no line passes 400 characters
+                at = c.find(" --checkpoint ") if len(c) > 400 else -1
                 L += [c] if at < 0 else [c[:at] + " \\", "   " + c[at:]]
         return L
 

@@ -21,7 +21,7 @@ and on the paper's horizons, with their weights:
                     the weight);
 - panoptic_01       the panoptic terms at Δ ∈ {0, 1} only (`loss.panoptic_horizon_weights`
                     1, 1, 0, 0), the depth terms at every horizon;
-and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, "The fine-tuning schedule"):
+and on the benchmark's Δ ∈ {0, 1}, for its depth (docs/results.md, variants `cosine`, `constant_steps`):
 - photo2            the photometric and smoothness weights × 2;
 - p01_depth_t0w2    panoptic_01 with the depth terms of Δ = 0 at weight 2 (2, 1, 1, 1);
 - depth_t0w2        horizon weights 2, 1 for the depth terms, 1, 1 for the panoptic ones;

@@ -22,7 +22,7 @@ data:
   # the paper's Δ ∈ {0, 1, 3, 5}: trained on {0, 1} (as PDCast and [Depth + PS](+) are), CoDEPS(+)'s
   # residual recursion runs away at t+3 / t+5 (PQ 12.6 at t+5), and on the pretraining tree's
   # validation split it beats the Last seen frame in fewer measures than with {0, 1, 3, 5}
-  # (docs/results.md, "The training horizons")
+  # (docs/results.md, variant `horizons_01`)
   horizons: [0, 1, 3, 5]
   # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
@@ -32,7 +32,7 @@ data:
 loss:
   # the paper's weights and terms, but the semantic cross-entropy over all pixels: the paper's
   # bootstrapped CE (hardest 20 %) drives every forecaster below its own copy at t+3 / t+5 in this
-  # budget (docs/results.md, "Hard-pixel mining erases the far forecasts"); one loss for all models
+  # budget (docs/results.md, variant `plain_ce`); one loss for all models
   preset: paper
   hard_pixel_mining:
     top_k_ratio: 1.0

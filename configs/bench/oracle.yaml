@@ -38,7 +38,7 @@ data:
 loss:
   # the paper's weights and terms, but the semantic cross-entropy over all pixels: the paper's
   # bootstrapped CE (hardest 20 %) drives every forecaster below its own copy at t+3 / t+5 in this
-  # budget (docs/results.md, "Hard-pixel mining erases the far forecasts"); one loss for all models
+  # budget (docs/results.md, variant `plain_ce`); one loss for all models
   preset: paper
   hard_pixel_mining:
     top_k_ratio: 1.0

@@ -31,7 +31,7 @@ model:
     drop_path_rate: 0.1
   forecast:
     # an untrained forecaster returns F_t: the model starts as its own t+0 copy, like CoDEPS(+)
-    # (whose forecasting block ends in a zero-initialised convolution); docs/results.md "Stage 0"
+    # (whose forecasting block ends in a zero-initialised convolution); docs/results.md, variant `decoders_from_swin`
     init: copy
     embed_dim: 24
     num_heads: [1, 2, 4, 8]
@@ -42,7 +42,7 @@ data:
   past_frames: 4
   # trained on Δ ∈ {0, 1}, the recursion unrolled to t+3 / t+5 at evaluation (tools/benchmark.py
   # scores Δ ∈ {0, 1, 3, 5}); chosen over the paper's {0, 1, 3, 5} on the pretraining tree's
-  # validation split (docs/results.md, "The training horizons"); CoDEPS(+) keeps {0, 1, 3, 5}
+  # validation split (docs/results.md, variant `horizons_01`); CoDEPS(+) keeps {0, 1, 3, 5}
   horizons: [0, 1]
   # sources t±3, as in stage 0 (configs/bench/pretrain_swin.yaml says why)
   photometric_offsets: [-3, 3]
@@ -52,7 +52,7 @@ data:
 loss:
   # the paper's weights and terms, but the semantic cross-entropy over all pixels: the paper's
   # bootstrapped CE (hardest 20 %) drives every forecaster below its own copy at t+3 / t+5 in this
-  # budget (docs/results.md, "Hard-pixel mining erases the far forecasts"); one loss for all models
+  # budget (docs/results.md, variant `plain_ce`); one loss for all models
   preset: paper
   hard_pixel_mining:
     top_k_ratio: 1.0
@@ -62,7 +62,7 @@ optim:
 schedule:
   # cosine decay to 0 over the fine-tuning, every bench model: at a constant 3e-4 the last
   # iterate's depth RMSE jumps by up to 1.3 m between checkpoints 25 steps apart, more than any
-  # difference the benchmark measures (docs/results.md, "The fine-tuning schedule")
+  # difference the benchmark measures (docs/results.md, variants `cosine`, `constant_steps`)
   kind: cosine
 train:
   steps: 250

@@ -6,7 +6,7 @@
 # with the same loss and photometric sources (t±3) as configs/bench/pretrain_swin.yaml.
 # zero_init_residual (torchvision's option: every block starts as its shortcut) and 500 steps:
 # with the default init and 250 steps the depth map collapsed to one constant; with both it
-# learns depth between steps 250 and 400 (docs/results.md, "The CoDEPS stage 0").
+# learns depth between steps 250 and 400 (docs/results.md, variant `codeps_zir`).
 name: bench_pretrain_codeps
 seed: 0
 device: auto

@@ -7,11 +7,11 @@
 # (`--decoders-from swin`, the simpler reading) its adapter, decoders and PoseNet also make the
 # codeps_decoders / codeps_pose / codeps_depth_head / codeps_panoptic files the Swin models start
 # from (tools/pretrained_files.py); with `--decoders-from codeps` (the paper's reading) those come
-# from configs/bench/pretrain_codeps.yaml (docs/results.md "Stage 0").
+# from configs/bench/pretrain_codeps.yaml (docs/results.md, variant `decoders_from_swin`).
 # Photometric sources t±3, not Monodepth2's t±1: at 64×192 a far point moves under a pixel
 # between t and t±1, the auto-mask drops it and depth stalls at the far bound. With t±3 this
 # stage's model reaches 5.80 m t+0 RMSE on the benchmark tree's held-out sequences (t±1: 17.88 m,
-# worse than a constant; PQ 47.9 vs 47.8), docs/results.md "the spread between runs". The
+# worse than a constant; PQ 47.9 vs 47.8), docs/results.md, variant `depth_threads`. The
 # fine-tuning configs use t±3 too, so their samples need frames t−3..t+8 (58 held-out anchors).
 name: bench_pretrain_swin
 seed: 0

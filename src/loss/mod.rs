@@ -35,17 +35,15 @@ pub struct LossConfig {
     pub photometric: PhotometricConfig,
     /// weight of each horizon, in the order of `data.horizons`; empty = 1 for all
     pub horizon_weights: Vec<f64>,
-    /// the weight of each horizon for the panoptic terms alone (semantic, centre, offset), in
-    /// the order of `data.horizons`; empty = `horizon_weights`. The depth terms keep
-    /// `horizon_weights` (docs/results.md, protocol study `panoptic_01`)
+    /// per-horizon weights of the panoptic terms alone (order of `data.horizons`); empty
+    /// (default) = `horizon_weights`; docs/results.md, variant `panoptic_01`
     pub panoptic_horizon_weights: Vec<f64>,
     /// how the centre MSE and offset L1 are averaged (the paper says only "MSE" / "L1")
     pub instance_reduction: InstanceReduction,
     /// which frames the photometric and smoothness terms compare
     pub photometric_images: PhotometricImages,
-    /// optimiser steps at the start of a run that train depth and pose alone (the semantic,
-    /// centre and offset weights 0: Monodepth2's setting) before the panoptic terms join at their
-    /// weights; 0 (default) = every term from the first step
+    /// optimiser steps at the start that train depth and pose alone (panoptic weights 0); 0
+    /// (default) = every term from the first step; docs/results.md, variant `depth_first`
     pub depth_first_steps: u64,
 }
 

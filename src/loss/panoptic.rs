@@ -20,10 +20,8 @@ pub struct HardPixelMining {
     pub min_pixels: i64,
     /// label that contributes no loss; 255 (Cityscapes / CoDEPS void)
     pub ignore_index: i64,
-    /// which horizons are mined: `all` (default; the paper's bootstrapped loss at every Δ) or
-    /// `current` (Δ = 0 only; future frames average all their pixels). The hard pixels of a
-    /// future frame are its unpredictable ones, and mining them drags the forecasts below the
-    /// last-seen frame (docs/results.md, "Hard-pixel mining erases the far forecasts")
+    /// the horizons mined: `all` (default, the paper) or `current` (Δ = 0 only, future frames
+    /// average all their pixels); docs/results.md, variants `plain_ce`, `paper_ce_current`
     pub horizons: MinedHorizons,
 }
 

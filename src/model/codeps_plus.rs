@@ -30,7 +30,7 @@ pub struct CodepsPlusConfig {
     /// the spatio-temporal convolutional forecasting block
     pub forecast: StConvConfig,
     /// torchvision's `zero_init_residual` for the ResNet-101 (default false, as torchvision):
-    /// for a CoDEPS model trained from random weights (docs/results.md "the CoDEPS probe")
+    /// for a CoDEPS model trained from random weights (docs/results.md, variant `codeps_zir`)
     pub zero_init_residual: bool,
 }
 

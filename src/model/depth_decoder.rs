@@ -138,10 +138,8 @@ pub struct DepthDecoderConfig {
     pub min_depth: f64,
     /// farthest depth in metres (disparity 0); Monodepth2 `--max_depth` 100
     pub max_depth: f64,
-    /// depth in metres an untrained decoder outputs: the disparity convolutions' biases are set
-    /// to the logit of its sigmoid disparity (their weights keep the default init, so the
-    /// initial map is centred there); 0 (default) = PyTorch's default biases, Monodepth2's
-    /// start: a sigmoid near 0.5, about 2·`min_depth` (0.2 m at the default range)
+    /// depth in metres an untrained decoder's map is centred on (the disparity biases set to its
+    /// sigmoid's logit); 0 (default) = PyTorch's biases, about 2·`min_depth` (Monodepth2's start)
     pub init_depth: f64,
 }
 

@@ -23,26 +23,15 @@ pub struct ForecastConfig {
     pub depth: usize,
     /// heads per scale, high to low resolution (paper: [3, 6, 12, 24])
     pub num_heads: Vec<i64>,
-    /// initialisation of `proj_out` (the paper gives none): `default` is tch's Kaiming-uniform
-    /// linear init, under which the recursion's feature scale grows with every step; `copy`
-    /// starts every forecast at F_{t+k} = F_t (the Swin half of `proj_out` zero, the skip half
-    /// the identity, zero bias), so an untrained forecaster equals the last-seen frame and
-    /// learns the change (docs/architecture.md has what 40 smoke steps give with each)
+    /// initialisation of `proj_out` (the paper gives none): `default` (the default) or `copy`
+    /// ([`ForecastInit`]); docs/results.md, variants `forecast_default`, `decoders_from_swin`
     pub init: ForecastInit,
-    /// what Δ = 0 (the present frame t) is read from; the paper's Δ = 0 is among its outputs
-    /// and its forecasts start from the spatio-temporal module's F_t, but it does not say which
-    /// features give Δ = 0. `temporal` (default): that F_t. `encoder`: frame t's own encoder
-    /// features, as CoDEPS(+)'s Δ = 0 is its last frame's; the spatio-temporal module then
-    /// feeds the forecasts alone, and the loss of Δ = 0 no longer asks it to ignore the past
+    /// the features Δ = 0 is decoded from: `temporal` (default) or `encoder` ([`CurrentFrame`];
+    /// the paper does not say); docs/results.md, variant `current_encoder_gate`
     pub current_frame: CurrentFrame,
-    /// the share in [0, 1] of the forecast terms' gradient (Δ > 0) that reaches the parts that
-    /// also read frame t: the encoder and the spatio-temporal module through F_t (scaled here,
-    /// at the forecaster's input) and the weights of the adapter and the decoders (the trainer
-    /// takes the rest of theirs off, [`crate::train::Task::forecast_reading_grad`]). 1 (default):
-    /// the paper's end-to-end training; 0: the forecasts train the forecaster (and PoseNet, via
-    /// the photometric term) alone, but for the decoders' train-mode BatchNorm, whose batch
-    /// statistics over the stacked horizons carry each horizon's loss into the other rows (a
-    /// path not cut). The forward pass does not depend on it.
+    /// share in [0, 1] of the forecast terms' gradient that reaches the parts that also read
+    /// frame t ([`crate::train::Task::forecast_reading_grad`]); 1 (default) = the paper's
+    /// end-to-end training; docs/results.md, variants `forecast_only`, `forecast_half`
     pub reading_grad: f64,
 }
 
@@ -50,8 +39,12 @@ pub struct ForecastConfig {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum CurrentFrame {
+    /// the spatio-temporal module's F_t, which the forecasts also start from
     #[default]
     Temporal,
+    /// frame t's own encoder features, as CoDEPS(+)'s Δ = 0 is its last frame's: the
+    /// spatio-temporal module then feeds the forecasts alone, and the loss of Δ = 0 no longer
+    /// asks it to ignore the past
     Encoder,
 }
 
@@ -59,7 +52,12 @@ pub enum CurrentFrame {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ForecastInit {
+    /// every forecast starts at F_{t+k} = F_t (the Swin half of `proj_out` zero, the skip half
+    /// the identity, zero bias): an untrained forecaster equals the last-seen frame and learns
+    /// the change
     Copy,
+    /// tch's Kaiming-uniform linear init, under which the recursion's feature scale grows with
+    /// every step (docs/architecture.md has what 40 smoke steps give with each)
     #[default]
     Default,
 }

@@ -26,31 +26,11 @@ pub struct TemporalConfig {
     /// DPC branch width as a multiple of the scale's channels C_s (APSNet pattern, see
     /// docs/architecture.md)
     pub dpc_branch_mult: f64,
-    /// initialisation (the paper gives none): `default` = random (timm's Swin init, tch's
-    /// Kaiming-uniform reduction); `copy` = the module starts as the newest frame's features:
-    /// the DPC's output zeroed (its projection's BN affine), Swin blocks with zeroed residual
-    /// branches, and a merge reduction that selects the F_t half scaled by 1/√2, which undoes
-    /// the merge LayerNorm exactly when F_t is normalised per position (the encoder's output
-    /// norms at weight 1, bias 0, as after loading a Swin-T file, which has none): an untrained
-    /// module then passes on F_t as the Oracle's encoder output reaches its decoders. Under
-    /// `copy` the context reaches the output only through the merge LayerNorm's per-position
-    /// mean and variance (the reduction's context half is zero, and so is the context), a
-    /// saddle that 250 fine-tuning steps do not leave (docs/results.md). `copy_open` is `copy`
-    /// with the reduction's context half at its random init: still F_t exactly at the start (the
-    /// context half of the LayerNorm's output is zero while the context is), and the context's
-    /// content reaches the output at first order from the first step. `copy_gate` is `copy`
-    /// with the context switched on and gated instead, as CoDEPS(+) gates its forecast with a
-    /// zero-initialised last convolution: the DPC's output at scale [`GATE_SCALE`] (its
-    /// projection's BN weight), the reduction's context half zero. The context then gives the
-    /// reduction's C×C context half a gradient from the first step; the output is F_t up to the
-    /// context's share of the LayerNorm's statistics (about 2 % at the default scale,
-    /// `copy_gate_starts_near_the_copy_and_opens_the_context_half`)
+    /// how the module starts (the paper gives none): `default` (random, the default), `copy`,
+    /// `copy_open` or `copy_gate` ([`TemporalInit`]); docs/results.md, variant `temporal_gate`
     pub init: TemporalInit,
-    /// which frames the DPC reads: `earlier` (default, the paper: "a DPC module processes
-    /// earlier frames (F_{t-1}, F_{t-2}, F_{t-3})") or `all`, the k frames with F_t among them
-    /// (not the paper's module; a departure, docs/results.md), so that the context can compare
-    /// frame t with the ones before it before the merge, as CoDEPS(+)'s block does with its k
-    /// frames
+    /// the frames the DPC reads: `earlier` (default, the paper's F_{t-1}, F_{t-2}, F_{t-3}) or
+    /// `all` (the k frames, F_t among them; not the paper's module, variant `dpc_all_gate`)
     pub dpc_frames: DpcFrames,
 }
 
@@ -58,8 +38,11 @@ pub struct TemporalConfig {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum DpcFrames {
+    /// the paper: "a DPC module processes earlier frames (F_{t-1}, F_{t-2}, F_{t-3})"
     #[default]
     Earlier,
+    /// the k frames, F_t among them, so the context can compare frame t with the ones before it
+    /// before the merge, as CoDEPS(+)'s block does with its k frames
     All,
 }
 
@@ -67,10 +50,25 @@ pub enum DpcFrames {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum TemporalInit {
+    /// random: timm's Swin init for the blocks, tch's Kaiming-uniform reduction
     #[default]
     Default,
+    /// the module starts as the newest frame's features: the DPC's output zeroed (its
+    /// projection's BN affine), Swin blocks with zeroed residual branches, and a merge reduction
+    /// that selects the F_t half scaled by 1/√2, which undoes the merge LayerNorm exactly when
+    /// F_t is normalised per position (the encoder's output norms at weight 1, bias 0, as after
+    /// loading a Swin-T file); the context then reaches the output only through the LayerNorm's
+    /// per-position mean and variance, a saddle that 250 fine-tuning steps do not leave
     Copy,
+    /// `copy` with the reduction's context half at its random init: still F_t exactly at the
+    /// start (the context half of the LayerNorm's output is zero while the context is), and the
+    /// context's content reaches the output at first order from the first step
     CopyOpen,
+    /// `copy` with the context switched on and gated, as CoDEPS(+) gates its forecast with a
+    /// zero-initialised last convolution: the DPC's output at scale [`GATE_SCALE`] (its
+    /// projection's BN weight), the reduction's context half zero, so that half gets a gradient
+    /// from the first step; the output is F_t up to the context's share of the LayerNorm's
+    /// statistics (about 2 %, `copy_gate_starts_near_the_copy_and_opens_the_context_half`)
     CopyGate,
 }
 
