@@ -95,9 +95,9 @@ bench: smoke-data $(BENCH_FULL_DATA)/synthetic_manifest.json
 # BENCH_SEEDS training seeds, 3 by default, the baselines with BENCH_BASELINE_SEEDS, 2 by default); eval, tables and plots; resumable (run it again
 # after an interruption; a run whose stamp names other settings is trained again). At 250 fine-tuning steps, three seeds
 # (two for the baselines), the second tree scored on all its sequences: 88 minutes measured from
-# an empty work folder on a 2-core machine (eleventh session; the report's timing table), run
-# alone after the build; the same machine has run its training steps up to 1.4x faster in other
-# sessions. BENCH_SCALE=N trains N times longer.
+# an empty work folder on a 2-core machine at commit 3c9cb58 (2026-12-24; the report's timing
+# table), run alone after the build; the same kind of machine has run its training steps up to
+# 1.7x faster on other runs. BENCH_SCALE=N trains N times longer.
 BENCH_SCALE ?= 1
 BENCH_SEEDS ?= 3
 BENCH_BASELINE_SEEDS ?=
