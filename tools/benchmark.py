@@ -31,9 +31,11 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
 4. `pdcast eval` of every model on the held-out sequences of both trees, PDCast first; the Last-seen-frame row
    is the Oracle's prediction of frame t copied to every horizon (the paper's row: a single-frame
    model applied to the last observed frame), beside each model's own t+0 copy; the same at step 0;
-5. the report: tables (every model as the mean of its seeds, each seed listed), checks,
-   plots (PNG) and timings, written between the markers of the results page (docs/results.md by
-   default), figures beside it.
+5. the report: five lines on what it shows and how sure it is (the seeds, their spread, the
+   cells where the seeds disagree on PDCast against the Last seen frame), tables (every model as
+   the mean of its seeds, each seed listed), checks, plots (PNG) and timings, written between the
+   markers of the results page (docs/results.md by default), figures beside it; it names commits,
+   dates and machines, and no line of it passes 400 characters.
 
 Usage: python tools/benchmark.py [--scale S] [--work DIR] [--results FILE] [--tiny]
 """
