@@ -174,6 +174,18 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         .trim_end()
         .ends_with("<!-- benchmark:end -->\n\nmore text"));
     assert!(!md.contains("\nold\n"));
+    // the five lines that head the report (what it shows, how sure it is), and no line of it
+    // over 400 characters
+    for head in [
+        "- What it shows:",
+        "- Seeds:",
+        "- Spread between seeds",
+        "- Within the seed noise",
+        "- How sure:",
+    ] {
+        assert!(md.contains(&format!("\n{head}")), "{head}:\n{md}");
+    }
+    assert!(md.lines().all(|l| l.chars().count() <= 400), "{md}");
     // every model and the last-seen row, in both trees and at step 0
     for heading in [
         "### After 2 fine-tuning steps, held-out sequences of the benchmark tree",
@@ -431,6 +443,10 @@ fn benchmark_pipeline_end_to_end_and_resume() {
         assert!(first.contains(&format!("benchmark: {stage}:")), "{first}");
     }
     let table = std::fs::read_to_string(work.join("study/table.md")).unwrap();
+    assert!(
+        table.starts_with("Written ") && table.contains(" at commit `"),
+        "{table}"
+    );
     for tree in ["pretraining tree", "second tree"] {
         for name in [
             "benchmark config",

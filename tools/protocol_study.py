@@ -71,6 +71,7 @@ Usage: python tools/protocol_study.py [--work DIR] [--variants a,b] [--seed N] [
        [--steps-base N]
 """
 import argparse
+import datetime
 import json
 import sys
 from pathlib import Path
@@ -158,7 +159,7 @@ def main():
         table[tree]["benchmark config"] = j["horizons"]
         table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]  # the Oracle's frame t
     done = earlier(b, study, oracle, [v for v in VARIANTS if v not in names], table, a.seed)
-    save(study, table, done, b.steps, a.seed)  # the reference rows and the earlier variants
+    save(b, study, table, done, a.seed)  # the reference rows and the earlier variants
     for v in names:
         final = variant_ckpt(b, study, v)
         b.fine_tune(f"train {v}", "pdcast", final, variant_args(v, a.seed), study / "runs" / f"{v}.log")
@@ -167,7 +168,7 @@ def main():
             table[tree][v] = j["horizons"]
             table[tree][benchmark.LAST_SEEN] = j["last_seen"]["horizons"]
         done.append(v)  # the tables after every variant, so a stopped study still shows its runs
-        save(study, table, done, b.steps, a.seed)
+        save(b, study, table, done, a.seed)
     print(f"protocol-study: wrote {study / 'table.md'}")
 
 
@@ -194,9 +195,12 @@ def variant_ckpt(b, study, v):
     return study / "runs" / v / f"step-{b.steps:08d}.safetensors"
 
 
-def save(study, table, done, steps, seed):
+def save(b, study, table, done, seed):
+    """table.json, and table.md headed by when, at which commit and on which machine."""
     write(study / "table.json", json.dumps(table, indent=1) + "\n")
-    write(study / "table.md", "\n".join(lines(table, done, steps, seed)) + "\n")
+    made = (f"Written {datetime.date.today().isoformat()} at commit `{b.commit()}` on "
+            f"{benchmark.machine()}.")
+    write(study / "table.md", "\n".join([made, ""] + lines(table, done, b.steps, seed)) + "\n")
 
 
 def write(path, text):
