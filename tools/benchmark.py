@@ -521,7 +521,7 @@ class Bench:
                         "run's.",
                         "- How sure: one run a model; a difference of a few tenths is not a finding."]
         cell = lambda r, h, k: float(f"{r[h][k]:.2f}")  # noqa: E731  (as the table prints it)
-        spread, noisy, above, below, n = [], [], 0, 0, 0
+        spread, noisy, above, below, n, count = [], [], 0, 0, 0, 0
         for tree, rows in finals.items():
             fut = [h for h in sorted(rows["PDCast"], key=lambda h: int(h[2:])) if h != "t+0"]
             ps = [rows[f"PDCast seed {s}"] for s in range(seeds)]
@@ -529,7 +529,9 @@ class Bench:
             width = {k: max(max(cell(r, h, k) for r in ps) - min(cell(r, h, k) for r in ps) for h in fut)
                      for k in ("pq", "pdcq")}
             spread.append(f"PQ {width['pq']:.2f} and PDC-Q {width['pdcq']:.2f} on the {names[tree]}")
+            here = []  # this tree's noisy cells, as `PQ t+1, t+3, PDC-Q t+1`
             for k, what in [("pq", "PQ"), ("pdcq", "PDC-Q")]:
+                hs = []
                 for h in fut:
                     d = [cell(p, h, k) - cell(q, h, k) for p, q in zip(ps, ls)]
                     n += 1
@@ -538,24 +540,30 @@ class Bench:
                     elif all(x < 0 for x in d):
                         below += 1
                     else:
-                        noisy.append(f"{names[tree]} {what} {h}")
+                        hs.append(h)
+                if hs:
+                    here.append(f"{what} {', '.join(hs)}")
+            if here:
+                noisy.append(f"{names[tree]}: {', '.join(here)}")
+                count += sum(len(x.split(", ")) for x in here)
         return L + [
             "- Spread between seeds (the largest max − min of PDCast's seed rows over the future "
             "horizons): " + ", ".join(spread) + ".",
             "- Within the seed noise (the seeds disagree on the sign of PDCast minus the Last seen frame "
-            f"of the same seed): {', '.join(noisy) or 'none'}; in the other {n - len(noisy)} of {n} "
+            f"of the same seed): {'; '.join(noisy) or 'none'}; in the other {n - count} of {n} "
             f"future cells every seed agrees, above the Last seen frame in {above} and below in {below}.",
             "- How sure: the checks below compare means; only a cell where every seed agrees is a "
             "finding, and a gap between means smaller than the spread is not."]
 
     def setup_lines(self):
         ran = sorted(set(self.timings.get("_commit", {}).values())) or ["unknown"]
+        ran = [f"`{c}`" for c in ran[:3]] + ([f"{len(ran) - 3} more commits"] if len(ran) > 3 else [])
         t = self.trees
         pre = [f"configs/bench/{m}.yaml {self.pre_steps[m]} steps of batch 4 at Δ = 0 (standing in for {what})"
                for m, what, _ in PRETRAIN]
         return [
             f"- Report written {datetime.date.today().isoformat()} at commit `{self.commit()}`; the stages "
-            f"ran at {', '.join(f'`{c}`' for c in ran)}; BENCH_SCALE {self.a.scale:g}.",
+            f"ran at {', '.join(ran)}; BENCH_SCALE {self.a.scale:g}.",
             f"- Machine: {machine()}; the device each run trained on is in its log (`training … on Cpu|Cuda`).",
             f"- Data: `pdcast gen-data kitti360` at 64×192, {self.a.sequences} sequences × {self.a.frames} "
             f"frames, seed {t['bench']['seed']} (benchmark tree: train split = the first sequences, "
