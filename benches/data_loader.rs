@@ -37,6 +37,7 @@ fn main() -> anyhow::Result<()> {
             seed: 0,
             threads: 0,
             supersample: 1,
+            progress: false,
         };
         generate(&req)?;
     }

@@ -10,6 +10,7 @@ pub mod dist;
 pub mod loss;
 pub mod metrics;
 pub mod model;
+pub mod progress;
 pub mod run;
 pub mod temps;
 pub mod tensor_io;

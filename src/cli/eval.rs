@@ -12,13 +12,15 @@ use super::score::write_outputs;
 use crate::config::Config;
 use crate::config::PostProcessConfig;
 use crate::data::config::{DatasetKind, EntryFrame};
+use crate::data::loader::Dataset;
 use crate::metrics::depth::DepthConfig;
-use crate::metrics::evaluate::{evaluate, EvalOptions};
+use crate::metrics::evaluate::{eval_dataset, evaluate_with, EvalOptions};
 use crate::metrics::native::ScoreResolution;
 use crate::metrics::report::{markdown_with, Layout};
 use crate::metrics::score::encode_rgb8;
 use crate::metrics::EvalSample;
 use crate::model::task::FrameInput;
+use crate::progress::Progress;
 use crate::run::{load_checkpoint_task, warn_unused_model};
 use crate::util::atomic_write;
 use crate::viz::{labelled_grid, to_picture};
@@ -155,6 +157,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     crate::temps::clean_output_dir(&out)?;
     let several = args.checkpoint.len() > 1;
     let mut rows: Vec<Row> = Vec::new();
+    // one display over every checkpoint's samples, made once the first checkpoint is accepted
+    let mut progress: Option<Progress> = None;
     for (k, ckpt) in args.checkpoint.iter().enumerate() {
         let device: Vec<String> = args.device.iter().map(|d| format!("device={d}")).collect();
         let (mut cfg, task) = load_checkpoint_task(ckpt, &device)?;
@@ -206,8 +210,25 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             feature_cache: !args.no_feature_cache,
             resolution,
         };
-        let outcome = evaluate(&cfg, &task, &opts)
-            .with_context(|| format!("evaluating {}", ckpt.display()))?;
+        let evaluating = || format!("evaluating {}", ckpt.display());
+        let shown = match &progress {
+            Some(p) => p,
+            None => {
+                let n = eval_dataset(&cfg, resolution)
+                    .with_context(evaluating)?
+                    .len();
+                let n = if args.limit > 0 { n.min(args.limit) } else { n };
+                let total = (n * args.checkpoint.len()) as u64;
+                progress.insert(Progress::new("eval", "sample", 0, total, true))
+            }
+        };
+        shown.message(&format!(
+            "{} ({}/{})",
+            cfg.model.name,
+            k + 1,
+            args.checkpoint.len()
+        ));
+        let outcome = evaluate_with(&cfg, &task, &opts, shown).with_context(evaluating)?;
         let model = cfg.model.name.clone();
         let name = if rows.iter().any(|r| r.model == model) {
             format!("{model} ({})", k + 1)
@@ -222,6 +243,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             median_scaling,
             depth_range: task.model.depth_range(),
         });
+    }
+    if let Some(p) = &progress {
+        p.finish();
     }
     let first = &rows[0];
     let last_seen = rows.iter().find(|r| r.model == "oracle").unwrap_or(first);

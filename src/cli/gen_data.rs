@@ -53,6 +53,7 @@ impl GenDataArgs {
             seed: self.seed,
             threads: self.threads,
             supersample: self.supersample,
+            progress: true,
         })
     }
 }

@@ -22,6 +22,7 @@ use crate::data::pipeline::{build_dataset, PdDataset, Role};
 use crate::metrics::depth::DepthConfig;
 use crate::metrics::evaluate::postprocess;
 use crate::model::stream::FrameRing;
+use crate::progress::Progress;
 use crate::train::log::Picture;
 use crate::viz::{labelled_grid_every, to_picture, write_gif, Column};
 use anyhow::{bail, Context, Result};
@@ -207,7 +208,9 @@ pub fn run(args: &StreamArgs) -> Result<()> {
     // seconds spent encoding new frames, forecasting + post-processing, writing outputs
     let (mut t_enc, mut t_fc, mut t_out) = (0.0, 0.0, 0.0);
     let t0 = Instant::now();
+    let progress = Progress::new("stream", "frame", 0, files.len() as u64, true);
     for (i, path) in files.iter().enumerate() {
+        progress.set(i as u64, &format!("{} steps", pictures.len()));
         let (img, size) = read_feed_frame(path, feed.data.resize)?;
         if i == 0 {
             native = size;
@@ -241,6 +244,8 @@ pub fn run(args: &StreamArgs) -> Result<()> {
         t_out += tw.elapsed().as_secs_f64();
     }
     let steps = pictures.len();
+    progress.set(files.len() as u64, &format!("{steps} steps"));
+    progress.finish();
     let secs = t0.elapsed().as_secs_f64();
     pad_to_common(&mut pictures);
     let gif = args.run.out.join("stream.gif");

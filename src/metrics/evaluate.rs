@@ -12,10 +12,11 @@ use crate::config::PostProcessConfig;
 use crate::data::batch::{collate, Batch};
 use crate::data::labels::LabelSet;
 use crate::data::loader::{Loader, LoaderState};
-use crate::data::pipeline::{build_dataset_with, loader_options, Role};
+use crate::data::pipeline::{build_dataset_with, loader_options, PdDataset, Role};
 use crate::model::depth_decoder::disp_to_depth;
 use crate::model::stream::FeatureCache;
 use crate::model::task::{model_frames, ForecastTask, Forecaster, HorizonOutputs};
+use crate::progress::Progress;
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -178,15 +179,29 @@ fn save_frames(
     Ok(())
 }
 
-/// Evaluate `task` on the validation split of `cfg.data` (see the module doc).
+/// Evaluate `task` on the validation split of `cfg.data` (see the module doc), showing nothing.
 pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result<EvalOutcome> {
+    evaluate_with(cfg, task, opts, &Progress::hidden())
+}
+
+/// The validation data [`evaluate`] reads (its `len()`, capped by `max_samples`, is what it
+/// scores).
+pub fn eval_dataset(cfg: &Config, resolution: ScoreResolution) -> Result<PdDataset> {
+    let native = resolution == ScoreResolution::Native;
+    build_dataset_with(&cfg.data, Role::Val, native).context("evaluation data (data.val_split)")
+}
+
+/// [`evaluate`], each scored batch's samples added to `progress`.
+pub fn evaluate_with(
+    cfg: &Config,
+    task: &ForecastTask,
+    opts: &EvalOptions,
+    progress: &Progress,
+) -> Result<EvalOutcome> {
     let _g = tch::no_grad_guard();
     let t0 = Instant::now();
     let labels = cfg.data.label_set;
-    let native = opts.resolution == ScoreResolution::Native;
-    let ds = build_dataset_with(&cfg.data, Role::Val, native)
-        .map(std::sync::Arc::new)
-        .context("evaluation data (data.val_split)")?;
+    let ds = eval_dataset(cfg, opts.resolution).map(std::sync::Arc::new)?;
     let groups = ds.describe_groups();
     let entries = ds
         .summary()
@@ -236,7 +251,7 @@ pub fn evaluate(cfg: &Config, task: &ForecastTask, opts: &EvalOptions) -> Result
         };
         scorer.batch(&b, &raw, &out, &how)?;
         samples += b.size();
-        eprintln!("eval: {samples} samples");
+        progress.inc(b.size() as u64);
         if opts.max_samples > 0 && samples >= opts.max_samples {
             break;
         }

@@ -1,10 +1,9 @@
-//! Training logs: `metrics.jsonl` (one JSON object per optimiser step), TensorBoard event
-//! files (scalars and pictures), and a progress bar on a terminal or plain lines otherwise.
+//! Training logs: `metrics.jsonl` (one JSON object per optimiser step) and TensorBoard event
+//! files (scalars and pictures); the progress display is `crate::progress`.
 use anyhow::{bail, Context, Result};
 use serde_json::{Map, Value};
-use std::io::{BufRead, IsTerminal, Write};
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 pub use crate::viz::Picture;
 
@@ -106,74 +105,5 @@ impl TensorBoard {
 
     pub fn flush(&mut self) {
         self.writer.flush();
-    }
-}
-
-/// Progress on a terminal (indicatif, with ETA), plain lines otherwise.
-pub struct Progress {
-    bar: Option<indicatif::ProgressBar>,
-    total: u64,
-    start: Instant,
-    start_step: u64,
-}
-
-impl Progress {
-    pub fn new(start_step: u64, total: u64, enabled: bool) -> Self {
-        let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
-            let b = indicatif::ProgressBar::new(total);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            b.set_position(start_step);
-            b
-        });
-        Self {
-            bar,
-            total,
-            start: Instant::now(),
-            start_step,
-        }
-    }
-
-    /// Report step `step` (1-based, done) with a short message.
-    pub fn update(&self, step: u64, msg: &str, plain_line: bool) {
-        match &self.bar {
-            Some(b) => {
-                b.set_position(step);
-                b.set_message(msg.to_string());
-            }
-            None if plain_line => {
-                let done = step.saturating_sub(self.start_step).max(1) as f64;
-                let per = self.start.elapsed().as_secs_f64() / done;
-                let eta = per * self.total.saturating_sub(step) as f64;
-                eprintln!("step {step}/{} {msg} eta {}", self.total, fmt_secs(eta));
-            }
-            None => {}
-        }
-    }
-
-    pub fn println(&self, msg: &str) {
-        match &self.bar {
-            Some(b) => b.println(msg),
-            None => eprintln!("{msg}"),
-        }
-    }
-
-    pub fn finish(&self) {
-        if let Some(b) = &self.bar {
-            b.finish();
-        }
-    }
-}
-
-fn fmt_secs(s: f64) -> String {
-    let s = s.max(0.0).round() as u64;
-    if s >= 3600 {
-        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
-    } else {
-        format!("{}m{:02}s", s / 60, s % 60)
     }
 }

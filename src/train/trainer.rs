@@ -11,10 +11,11 @@ use crate::data::loader::{derive_seed, Dataset, EpochIter, Loader, LoaderState};
 use crate::data::pipeline::{loader_options, Role};
 use crate::device;
 use crate::dist::ProcessGroup;
+use crate::progress::Progress;
 use crate::train::checkpoint::{self, TrainState};
 use crate::train::ddp::{check_same_gradients, hash_parts, Ddp};
 use crate::train::interrupt;
-use crate::train::log::{MetricsFile, Picture, Progress, TensorBoard};
+use crate::train::log::{MetricsFile, Picture, TensorBoard};
 use crate::train::optim::{freeze_prefixes, Optimizer};
 use anyhow::{bail, Context, Result};
 use serde_json::{json, Map, Value};
@@ -425,7 +426,7 @@ where
     let loader = Loader::new(ds, lopts);
     let mut stream = Stream::new(loader, state.loader)?;
     let end = opts.stop_at.map_or(t.steps, |s| s.min(t.steps));
-    let progress = Progress::new(state.step, t.steps, t.progress && lead);
+    let progress = Progress::new("train", "step", state.step, end, t.progress && lead);
     let say = |msg: &str| {
         if lead {
             progress.println(msg)
@@ -588,11 +589,7 @@ where
                 tb.picture(p, s)?;
             }
         }
-        progress.update(
-            s,
-            &format!("loss {loss:.4} lr {lr:.2e} {sps:.1} samples/s"),
-            log_now,
-        );
+        progress.set(s, &format!("loss {loss:.4} lr {lr:.2e}"));
         if s.is_multiple_of(t.checkpoint_every) || s == end {
             if lead {
                 let metric = ranking_metric(&t.best_metric, &mut since_ckpt, last_val.take());

@@ -169,7 +169,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         names.push((split, city, seq));
         specs.push(SeqSpec::camera_only(i, scene, cams, dt));
     }
-    generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, _| {
+    generate::render_frames(&specs, req, |sp, f, fr, _| {
         let (split, city, seq) = &names[sp.index];
         let st = format!("{city}_{seq}_{f:06}");
         let img = root.join(format!(

@@ -101,7 +101,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         stems.push(names);
         specs.push(SeqSpec::camera_only(i, scene, cams, dt));
     }
-    generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, _| {
+    generate::render_frames(&specs, req, |sp, f, fr, _| {
         let (split, stem) = &stems[sp.index][f];
         let dir = root.join(format!("video_sequence/{split}"));
         let pan: Vec<u16> = fr

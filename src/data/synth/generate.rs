@@ -5,6 +5,7 @@ use super::output::{self, Manifest};
 use super::render::{self, Camera, Frame};
 use super::scene::{self, Scene};
 use super::{cityscapes, cityscapes_dvps, kitti360, kitti_raw, lidar};
+use crate::progress::Progress;
 use anyhow::{bail, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -94,6 +95,8 @@ pub struct GenRequest {
     /// colour samples per pixel side: n×n rays averaged (1 = one ray through the centre); the
     /// labels and depth always come from the centre ray
     pub supersample: usize,
+    /// show the rendering's progress on stderr (`crate::progress`)
+    pub progress: bool,
 }
 
 impl GenRequest {
@@ -227,14 +230,14 @@ impl SeqSpec {
     }
 }
 
-/// Renders every frame of every sequence on the thread pool and hands each to `write` with its
-/// LiDAR scan (empty when the sequence has no Velodyne).
+/// Renders every frame of every sequence on `req`'s thread pool and hands each to `write` with
+/// its LiDAR scan (empty when the sequence has no Velodyne).
 pub fn render_frames(
     specs: &[SeqSpec],
-    threads: usize,
-    supersample: usize,
+    req: &GenRequest,
     write: impl Fn(&SeqSpec, usize, &Frame, &[[f32; 4]]) -> Result<()> + Sync,
 ) -> Result<()> {
+    let (threads, supersample) = (req.threads, req.supersample);
     let jobs: Vec<(usize, usize)> = specs
         .iter()
         .enumerate()
@@ -245,6 +248,7 @@ pub fn render_frames(
     } else {
         threads
     };
+    let progress = Progress::new("gen-data", "frame", 0, jobs.len() as u64, req.progress);
     output::parallel(jobs.len(), threads, |j| {
         let (s, f) = jobs[j];
         let sp = &specs[s];
@@ -255,8 +259,12 @@ pub fn render_frames(
             Some(c2v) => lidar::scan(&sp.scene, t, cam, &frame, c2v, sp.skip_first_col),
             None => Vec::new(),
         };
-        write(sp, f, &frame, &pts)
-    })
+        write(sp, f, &frame, &pts)?;
+        progress.inc(1);
+        Ok(())
+    })?;
+    progress.finish();
+    Ok(())
 }
 
 /// A pose line: `frame` then the 16 values of the 4×4 matrix (`%.10f`).
@@ -285,6 +293,7 @@ mod tests {
             seed: 0,
             threads: 1,
             supersample: 1,
+            progress: false,
         };
         assert!(r.validate().is_ok());
         r.width = 0;

@@ -266,7 +266,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         &root.join(format!("{sem_root}/2013_05_28_drive_val_frames.txt")),
         &val_list,
     )?;
-    generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, pts| {
+    generate::render_frames(&specs, req, |sp, f, fr, pts| {
         let seq = drive_name(sp.index);
         let n = fr.width * fr.height;
         let sem: Vec<u8> = fr.class.iter().map(|c| c.label_id()).collect();

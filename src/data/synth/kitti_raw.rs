@@ -258,7 +258,7 @@ pub fn write(root: &Path, req: &GenRequest) -> Result<Manifest> {
         output::write_text(&root.join(file), text)?;
     }
     let nseq = req.sequences;
-    generate::render_frames(&specs, req.threads, req.supersample, |sp, f, fr, pts| {
+    generate::render_frames(&specs, req, |sp, f, fr, pts| {
         let (d, name) = drive(sp.index, nseq);
         let base = format!("{}/{name}", DATES[d].0);
         let depth: Vec<u16> = fr.depth.iter().map(|&z| output::depth_u16(z)).collect();
