@@ -1,5 +1,6 @@
 //! What the long commands print when stderr is not a terminal (a CI log): one plain progress line
 //! per tenth of the work, no per-batch lines from the evaluator; and the demo's closing note.
+//! The trainer's lines are checked by tests/smoke_train.rs on its 8-step run.
 mod common;
 use common::{pdcast, repo, tmpdir};
 
@@ -14,83 +15,64 @@ fn progress_lines(stderr: &str, what: &str, unit: &str) -> Vec<String> {
 }
 
 #[test]
-fn train_and_eval_print_a_line_per_tenth_and_no_batch_lines() {
+fn gen_data_prints_a_line_per_tenth() {
+    let d = tmpdir("progress-gen");
+    let extra = [
+        "--sequences",
+        "2",
+        "--frames",
+        "20",
+        "--height",
+        "32",
+        "--width",
+        "64",
+    ];
+    let out = d.join("kitti360");
+    let mut args = vec!["gen-data", "kitti360", "--out", out.to_str().unwrap()];
+    args.extend(extra);
+    let o = pdcast(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "gen-data: {err}");
+    // 40 frames rendered on the thread pool: a line every 4 frames, none in between
+    let want: Vec<String> = (1..=10)
+        .map(|k| format!("{}/40 ({}%)", 4 * k, 10 * k))
+        .collect();
+    assert_eq!(progress_lines(&err, "gen-data", "frame"), want, "{err}");
+}
+
+#[test]
+fn eval_prints_no_line_per_batch() {
     common::smoke_data();
-    let d = tmpdir("progress");
+    let d = tmpdir("progress-eval");
     let run = d.join("run");
     let cfg = repo("configs/smoke.yaml");
     let small = ["--set", "data.batch_size=1", "--set", "data.resize=[32,64]"];
-    let mut args = vec![
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--run-dir",
-        run.to_str().unwrap(),
-        "--set",
-        "train.steps=12",
-        "--set",
-        "train.checkpoint_every=100",
-        "--set",
-        "train.image_every=0",
-        "--set",
-        "train.val_every=12",
-        "--set",
-        "train.val_samples=2",
-    ];
+    // the initialisation as a checkpoint (no training step)
+    let mut args = vec!["train", "--config", cfg.to_str().unwrap()];
+    args.extend(["--run-dir", run.to_str().unwrap(), "--stop-at-step", "0"]);
     args.extend(small);
     let o = pdcast(&args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "train: {err}");
-    // 12 steps: a line where another tenth is complete, so none at steps 1 and 7
-    let want = [
-        "2/12 (16%)",
-        "3/12 (25%)",
-        "4/12 (33%)",
-        "5/12 (41%)",
-        "6/12 (50%)",
-        "8/12 (66%)",
-        "9/12 (75%)",
-        "10/12 (83%)",
-        "11/12 (91%)",
-        "12/12 (100%)",
-    ];
-    assert_eq!(progress_lines(&err, "train", "step"), want, "{err}");
-    for l in err.lines().filter(|l| l.starts_with("train: step ")) {
-        assert!(l.contains("loss ") && l.contains(", eta "), "{l}");
-    }
-    // the validation at step 12 ran (its line) without a line of its own per batch
-    assert!(err.contains("step 12: validation"), "{err}");
-    assert!(
-        !err.contains("eval:"),
-        "validation printed eval lines: {err}"
-    );
-
-    // `eval` of 4 samples in batches of 2: a line at 50 % and at 100 %, no per-batch count
-    let ckpt = run.join("step-00000012.safetensors");
-    let mut args = vec![
-        "eval",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--checkpoint",
-        ckpt.to_str().unwrap(),
-        "--out",
-        d.join("eval").to_str().unwrap().to_owned().leak(),
-        "--limit",
-        "4",
-        "--set",
-        "data.resize=[32,64]",
-    ];
-    args.extend(["--set", "data.batch_size=2"]);
+    assert!(!err.contains("train: step"), "{err}");
+    // 2 samples in batches of 1: the plain lines of the whole job, not `eval: 1 samples` ...
+    let ckpt = run.join("step-00000000.safetensors");
+    let out = d.join("eval");
+    let mut args = vec!["eval", "--config", cfg.to_str().unwrap(), "--limit", "2"];
+    args.extend(["--checkpoint", ckpt.to_str().unwrap()]);
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.extend(small);
     let o = pdcast(&args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "eval: {err}");
-    assert_eq!(
-        progress_lines(&err, "eval", "sample"),
-        ["2/4 (50%)", "4/4 (100%)"],
-        "{err}"
-    );
+    let lines = progress_lines(&err, "eval", "sample");
+    assert_eq!(lines, ["1/2 (50%)", "2/2 (100%)"], "{err}");
     let per_batch = |l: &str| l.starts_with("eval: ") && l.ends_with(" samples");
     assert!(!err.lines().any(per_batch), "per-batch lines: {err}");
+    assert!(
+        err.contains("eval: sample 2/2 (100%) pdcast (1/1) · "),
+        "{err}"
+    );
 }
 
 #[test]

@@ -14,7 +14,8 @@ fn metrics(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn train(data: &Path, run: &Path, extra: &[&str]) {
+/// Trains through the CLI; returns its stderr.
+fn train(data: &Path, run: &Path, extra: &[&str]) -> String {
     let root = format!("data.root={}", data.display());
     let mut args = vec![
         "train",
@@ -33,11 +34,9 @@ fn train(data: &Path, run: &Path, extra: &[&str]) {
     ];
     args.extend_from_slice(extra);
     let out = common::pdcast(&args);
-    assert!(
-        out.status.success(),
-        "train {extra:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "train {extra:?} failed: {err}");
+    err
 }
 
 #[test]
@@ -68,7 +67,7 @@ fn smoke_training_resume_and_export() {
 
     // 8 steps straight
     let a = dir.join("straight");
-    train(
+    let log = train(
         &data,
         &a,
         &[
@@ -82,6 +81,21 @@ fn smoke_training_resume_and_export() {
     );
     let ma = metrics(&a);
     assert_eq!(ma.len(), 8);
+    // stderr is no terminal: a plain progress line per tenth of the run (each of its 8 steps),
+    // with the loss; the validation's evaluator prints no line per batch
+    let lines: Vec<&str> = log
+        .lines()
+        .filter(|l| l.starts_with("train: step "))
+        .collect();
+    assert_eq!(lines.len(), 8, "{log}");
+    for (i, l) in lines.iter().enumerate() {
+        let share = format!("train: step {}/8 ({}%) loss ", i + 1, (i + 1) * 100 / 8);
+        assert!(l.starts_with(&share) && l.contains(", eta "), "{l}");
+    }
+    assert!(
+        log.contains("step 8: validation") && !log.contains("eval:"),
+        "{log}"
+    );
     // validation at the last step: PDC-Q in percent, also per horizon
     let v = ma[7]["val_pdcq"].as_f64().expect("val_pdcq logged");
     assert!((0.0..=100.0).contains(&v), "{v}");
