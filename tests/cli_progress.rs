@@ -104,3 +104,33 @@ fn the_demo_says_what_its_numbers_are_around_the_table() {
     let last = lines.iter().rev().find(|l| !l.is_empty()).unwrap();
     assert_eq!(*last, "note above", "the demo's last words");
 }
+
+#[test]
+fn the_benchmark_driver_relays_a_stage_s_progress_lines() {
+    let d = tmpdir("progress-relay");
+    let log = d.join("stage.log");
+    std::fs::write(&log, "train: step 9/9 (100%) of an earlier run\n").unwrap();
+    // a stand-in stage: two progress lines and other output on its stderr, then exit 3
+    let stage = "echo 'train: step 1/2 (50%) loss 1.0' >&2; echo other; sleep 0.3; \
+                 echo 'train: step 2/2 (100%) loss 0.9' >&2; exit 3";
+    let code = format!(
+        "import sys; sys.path.insert(0, {tools:?}); import stage_progress as s\n\
+         print('exit', s.run_logged(['sh', '-c', {stage:?}], {log:?}, '.', 'benchmark: x', False))",
+        tools = repo("tools").display().to_string(),
+        log = log.display().to_string(),
+    );
+    let o = std::process::Command::new(common::python())
+        .args(["-c", &code])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want =
+        "benchmark: x: step 1/2 (50%) loss 1.0\nbenchmark: x: step 2/2 (100%) loss 0.9\nexit 3\n";
+    assert_eq!(out, want);
+    let logged = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        logged.ends_with("other\ntrain: step 2/2 (100%) loss 0.9\n"),
+        "{logged}"
+    );
+}

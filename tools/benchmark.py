@@ -35,6 +35,9 @@ configs' `model.init` blocks (the same as configs/*_kitti360.yaml) name the file
    plots (PNG) and timings, written between the markers of the results page (docs/results.md by
    default), figures beside it.
 
+While a stage runs, its progress lines are shown (tools/stage_progress.py): redrawn on one line on
+a terminal, otherwise each printed, so the log gets about ten lines a stage.
+
 Usage: python tools/benchmark.py [--scale S] [--work DIR] [--results FILE] [--tiny]
 """
 import argparse
@@ -54,6 +57,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pretrained_files  # noqa: E402
+import stage_progress  # noqa: E402
 
 MODELS = [  # (config stem = model name, name in the paper's tables)
     ("pdcast", "PDCast"),
@@ -114,19 +118,16 @@ class Bench:
         anew = run_dir is None or not any(run_dir.glob("step-*.safetensors"))
         print(f"benchmark: {stage}: {' '.join(cmd)}", flush=True)
         t0 = time.time()
-        out = open(log, "a") if log else None
-        try:
-            r = subprocess.run(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
-                               cwd=self.work)
-        finally:
-            if out:
-                out.close()
+        if log:  # its progress lines shown as it runs (tools/stage_progress.py)
+            code = stage_progress.run_logged(cmd, log, self.work, f"benchmark: {stage}")
+        else:
+            code = subprocess.run(cmd, cwd=self.work).returncode
         self.record(stage, time.time() - t0, anew)
-        if r.returncode != 0:
+        if code != 0:
             tail = ""
             if log and Path(log).is_file():
                 tail = "\n" + "".join(Path(log).read_text().splitlines(True)[-15:])
-            die(f"{stage} failed (exit {r.returncode}): {' '.join(cmd)}{tail}")
+            die(f"{stage} failed (exit {code}): {' '.join(cmd)}{tail}")
 
     def record(self, stage, seconds, anew=True):
         """A stage's wall time (and the commit it ran at) into timings.json: added to its earlier

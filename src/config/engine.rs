@@ -101,7 +101,8 @@ pub struct TrainConfig {
     pub log_every: u64,
     /// log prediction pictures to TensorBoard every N steps; 0 = never
     pub image_every: u64,
-    /// show an indicatif progress bar when stderr is a terminal
+    /// progress on stderr: an indicatif bar on a terminal, else a line per tenth of the run
+    /// (`crate::progress`); default true
     pub progress: bool,
     /// training-mode BatchNorm statistics over the global batch of all ranks (SyncBatchNorm);
     /// false = per-rank statistics, DistributedDataParallel's default
