@@ -185,7 +185,7 @@ impl Progress {
 fn bar(what: &str, unit: &str, start_pos: u64, total: u64) -> indicatif::ProgressBar {
     let b = indicatif::ProgressBar::new(total);
     let template = format!(
-        "{what}: {{bar:30}} {{pos}}/{{len}} {unit}s {{msg}} [{{elapsed_precise}}<{{eta_precise}}, {{per_sec}}]"
+        "{what}: {{percent:>3}}% {{wide_bar}} {{pos}}/{{len}} {unit}s [{{elapsed}}<{{eta}}, {{per_sec}}] {{msg}}"
     );
     b.set_style(
         indicatif::ProgressStyle::with_template(&template)
