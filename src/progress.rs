@@ -1,6 +1,6 @@
 //! Progress of long work (`train`, `eval`, `stream`, `gen-data`) on stderr: one indicatif bar
 //! redrawn in place when stderr is a terminal (position, rate, ETA and a message such as the
-//! current loss), otherwise one plain line each time another tenth of the work is done and at
+//! current loss), otherwise one plain line each time another 10 % of the work is done and at
 //! the end, so that a CI log or `make benchmark`'s log gets about ten lines a job. Under torchrun
 //! only rank 0 shows it. Plain lines read
 //! `train: step 4/40 (10%) loss 1.2345 · 0.52 steps/s, eta 1m09s`.
@@ -19,8 +19,8 @@ enum View {
 struct Lines {
     pos: u64,
     msg: String,
-    /// the tenth of the work the last line reported
-    tenth: u64,
+    /// the decile of the work the last line reported (0 to 10)
+    decile: u64,
     /// the position the last line reported
     printed: u64,
 }
@@ -40,8 +40,8 @@ pub fn lead_process() -> bool {
     std::env::var("RANK").ok().is_none_or(|r| r.trim() == "0")
 }
 
-/// The tenths of `total` done at `pos` (0 to 10); 10 when there is no work.
-pub fn tenths(pos: u64, total: u64) -> u64 {
+/// The deciles of `total` done at `pos` (0 to 10); 10 when there is no work.
+pub fn deciles(pos: u64, total: u64) -> u64 {
     match total {
         0 => 10,
         t => (pos.min(t) * 10) / t,
@@ -68,7 +68,7 @@ impl Progress {
             (true, false) => View::Lines(Mutex::new(Lines {
                 pos: start_pos,
                 msg: String::new(),
-                tenth: tenths(start_pos, total),
+                decile: deciles(start_pos, total),
                 printed: start_pos,
             })),
         };
@@ -120,14 +120,14 @@ impl Progress {
         }
     }
 
-    /// Applies `change` and prints a line when it completes another tenth.
+    /// Applies `change` and prints a line when it completes another 10 %.
     fn lines(&self, l: &Mutex<Lines>, change: impl FnOnce(&mut Lines)) {
         // a poisoned lock only means another thread panicked while printing: keep going
         let mut s = l.lock().unwrap_or_else(|e| e.into_inner());
         change(&mut s);
-        let t = tenths(s.pos, self.total);
-        if t > s.tenth {
-            s.tenth = t;
+        let t = deciles(s.pos, self.total);
+        if t > s.decile {
+            s.decile = t;
             s.printed = s.pos;
             eprintln!("{}", self.line(s.pos, &s.msg));
         }
@@ -202,19 +202,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn tenths_of_the_work() {
-        assert_eq!(tenths(0, 40), 0);
-        assert_eq!(tenths(3, 40), 0);
-        assert_eq!(tenths(4, 40), 1);
-        assert_eq!(tenths(39, 40), 9);
-        assert_eq!(tenths(40, 40), 10);
-        assert_eq!(tenths(50, 40), 10);
-        assert_eq!(tenths(0, 0), 10);
+    fn deciles_of_the_work() {
+        assert_eq!(deciles(0, 40), 0);
+        assert_eq!(deciles(3, 40), 0);
+        assert_eq!(deciles(4, 40), 1);
+        assert_eq!(deciles(39, 40), 9);
+        assert_eq!(deciles(40, 40), 10);
+        assert_eq!(deciles(50, 40), 10);
+        assert_eq!(deciles(0, 0), 10);
         // 31 samples in batches of 2: a line at 4, 8, 10, 14, 16, 20, 22, 26, 28, 31
         let lines: Vec<u64> = (1..=16)
             .map(|b| (2 * b).min(31))
             .scan(0, |seen, p| {
-                let t = tenths(p, 31);
+                let t = deciles(p, 31);
                 let new = t > *seen;
                 *seen = t;
                 Some(new.then_some(p))

@@ -1,5 +1,5 @@
 //! What the long commands print when stderr is not a terminal (a CI log): one plain progress line
-//! per tenth of the work, no per-batch lines from the evaluator; and the demo's closing note.
+//! every 10 % of the work, no per-batch lines from the evaluator; and the demo's closing note.
 //! The trainer's lines are checked by tests/smoke_train.rs on its 8-step run.
 mod common;
 use common::{pdcast, repo, tmpdir};
@@ -15,7 +15,7 @@ fn progress_lines(stderr: &str, what: &str, unit: &str) -> Vec<String> {
 }
 
 #[test]
-fn gen_data_prints_a_line_per_tenth() {
+fn gen_data_prints_a_line_every_10_percent() {
     let d = tmpdir("progress-gen");
     let extra = [
         "--sequences",

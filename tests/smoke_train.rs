@@ -81,7 +81,7 @@ fn smoke_training_resume_and_export() {
     );
     let ma = metrics(&a);
     assert_eq!(ma.len(), 8);
-    // stderr is no terminal: a plain progress line per tenth of the run (each of its 8 steps),
+    // stderr is no terminal: a plain progress line every 10 % of the run (each of its 8 steps),
     // with the loss; the validation's evaluator prints no line per batch
     let lines: Vec<&str> = log
         .lines()

@@ -1,7 +1,7 @@
 """Progress of the benchmark driver's stages (tools/benchmark.py, tools/protocol_study.py).
 
 A stage runs one pdcast command with its output appended to a log. pdcast writes a plain progress
-line there each time another tenth of its work is done (`train: step 25/250 (10%) loss ...`,
+line there each time another 10 % of its work is done (`train: step 25/250 (10%) loss ...`,
 src/progress.rs); `run_logged` follows the log while the command runs and shows those lines: on a
 terminal as one line redrawn in place, otherwise each printed as it comes, prefixed with the stage
 (`benchmark: train pdcast: step 25/250 (10%) ...`), so that `make benchmark`'s log gets about ten

@@ -101,7 +101,7 @@ pub struct TrainConfig {
     pub log_every: u64,
     /// log prediction pictures to TensorBoard every N steps; 0 = never
     pub image_every: u64,
-    /// progress on stderr: an indicatif bar on a terminal, else a line per tenth of the run
+    /// progress on stderr: an indicatif bar on a terminal, else a line every 10 % of the run
     /// (`crate::progress`); default true
     pub progress: bool,
     /// training-mode BatchNorm statistics over the global batch of all ranks (SyncBatchNorm);
