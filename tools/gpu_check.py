@@ -53,7 +53,7 @@ class Runner:
         self.log.flush()
         full_env = dict(os.environ, **(env or {}))
         p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=full_env,
-                             start_new_session=True)
+                             preexec_fn=os.setsid)  # its own process group, killed whole
         text, peak, t0, last_smi, cpu = [], 0.0, time.monotonic(), 0.0, float("nan")
         os.set_blocking(p.stdout.fileno(), False)
         while True:
