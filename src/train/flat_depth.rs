@@ -43,7 +43,7 @@ impl FlatDepthWatch {
         Some(format!(
             "warning: depth map flat since step {since} (log-depth spread {spread:.2e} < \
              train.flat_depth.spread {} for {n} logged steps): self-supervised depth has \
-             collapsed to a constant; see docs/results.md, \"Self-supervised depth\"",
+             collapsed to a constant (docs/results.md, \"Depth findings\")",
             self.cfg.spread
         ))
     }
