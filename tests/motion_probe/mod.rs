@@ -195,24 +195,32 @@ pub struct Outcome {
     pub secs: f64,
 }
 
-fn cut(past: &[Tensor]) -> Vec<Tensor> {
+/// The frames the forecaster is fed: `past` itself, or with the past cut off, every frame
+/// replaced by frame t.
+fn fed(past: &[Tensor], cut_past: bool) -> Vec<Tensor> {
     past.iter()
         .map(|f| {
-            let last = f.narrow(1, PAST - 1, 1);
-            last.expand_as(f).contiguous()
+            if cut_past {
+                f.narrow(1, PAST - 1, 1).expand_as(f).contiguous()
+            } else {
+                f.shallow_clone()
+            }
         })
         .collect()
 }
 
-/// Error / copy error at Δ = 1, 3, 5 on `held`.
-fn score(net: &Net, held: &Batch, past: &[Tensor]) -> [f64; 3] {
-    let out = tch::no_grad(|| net.forward(past, false));
+/// The copy's error (F_t carried forward) at Δ = 1, 3, 5 on `held`.
+fn copy_errors(held: &Batch) -> [f64; 3] {
     let copy: Vec<Tensor> = held.past.iter().map(|f| f.select(1, PAST - 1)).collect();
+    [1i64, 3, 5].map(|d| mse(&copy, &held.future[&d]).double_value(&[]))
+}
+
+/// Error / copy error at Δ = 1, 3, 5 on `held`, fed `past`.
+fn score(net: &Net, held: &Batch, past: &[Tensor], copy: &[f64; 3]) -> [f64; 3] {
+    let out = tch::no_grad(|| net.forward(past, false));
     let mut r = [0.0; 3];
     for (i, d) in [1i64, 3, 5].into_iter().enumerate() {
-        let e = mse(&out[&d], &held.future[&d]).double_value(&[]);
-        let c = mse(&copy, &held.future[&d]).double_value(&[]);
-        r[i] = e / c;
+        r[i] = mse(&out[&d], &held.future[&d]).double_value(&[]) / copy[i];
     }
     r
 }
@@ -224,12 +232,7 @@ fn frame_grads(net: &Net, b: &Batch, cut_past: bool) -> [f64; PAST as usize] {
         .iter()
         .map(|f| f.detach().set_requires_grad(true))
         .collect();
-    let fed = if cut_past {
-        cut(&past)
-    } else {
-        past.iter().map(|t| t.shallow_clone()).collect()
-    };
-    let out = net.forward(&fed, true);
+    let out = net.forward(&fed(&past, cut_past), true);
     let loss = loss_of(&out, b);
     let g = Tensor::run_backward(&[loss], &past, false, false);
     let mut n = [0.0; PAST as usize];
@@ -264,26 +267,22 @@ pub fn run(s: &Setting) -> Outcome {
     let vs = nn::VarStore::new(Device::Cpu);
     let net = Net::new(vs.root(), &s.model);
     let mut opt = nn::Adam::default().build(&vs, s.lr).unwrap();
-    let held_past = if s.cut_past {
-        cut(&held.past)
-    } else {
-        held.past.iter().map(|t| t.shallow_clone()).collect()
-    };
-    let mut curve = vec![(0, score(&net, &held, &held_past))];
+    let held_past = fed(&held.past, s.cut_past);
+    let copy = copy_errors(&held);
+    let mut curve = vec![(0, score(&net, &held, &held_past, &copy))];
     let probe = batch(s.batch, s.motion);
     let g0 = frame_grads(&net, &probe, s.cut_past);
     let mut half_at = None;
     for step in 1..=s.steps {
         let b = batch(s.batch, s.motion);
-        let past = if s.cut_past { cut(&b.past) } else { b.past };
         let b = Batch {
-            past,
+            past: fed(&b.past, s.cut_past),
             future: b.future,
         };
         let loss = loss_of(&net.forward(&b.past, true), &b);
         opt.backward_step(&loss);
         if step % s.every == 0 || step == s.steps {
-            let r = score(&net, &held, &held_past);
+            let r = score(&net, &held, &held_past, &copy);
             if half_at.is_none() && r[1] <= 0.5 {
                 half_at = Some(step);
             }
